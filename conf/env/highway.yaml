@@ -1,0 +1,26 @@
+# highway-env's highway-v0 with the paper's Table 1 configuration.
+id: highway-v0
+# Parallel env workers for collection (1 = the env runs in the training process).
+num_workers: 1
+# What counts as a deviation: "road" = the ego leaves the road;
+# "lateral" = the ego is more than max_lateral_offset metres from its lane's centre line.
+deviation: road
+max_lateral_offset: 1.0
+# Passed to highway-env as its `config`; keys not listed keep highway-v0's defaults
+# (vehicles_count 50, simulation_frequency 15, policy_frequency 1, normalize_reward true).
+config:
+  lanes_count: 3
+  vehicles_density: 1.2
+  duration: 100              # policy steps (policy_frequency 1)
+  collision_reward: -3.0
+  right_lane_reward: 0.2
+  high_speed_reward: 0.8
+  lane_change_reward: -0.05  # in Table 1, but highway-env's reward ignores this key
+  reward_speed_range: [25, 33]
+  offroad_terminal: true
+  observation:
+    type: Kinematics
+    vehicles_count: 10
+    features: [presence, x, y, vx, vy, cos_h, sin_h]
+  action:
+    type: DiscreteMetaAction

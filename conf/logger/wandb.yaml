@@ -1,0 +1,3 @@
+csv: false
+wandb: true
+project: safedrive

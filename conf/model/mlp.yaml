@@ -1,0 +1,3 @@
+# Separate policy and value MLPs (paper Table 1): two hidden layers, 128 then 64 units, ReLU.
+hidden_sizes: [128, 64]
+activation: relu

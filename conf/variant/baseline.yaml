@@ -1,0 +1,2 @@
+# PPO-Baseline: the env's reward, no safety constraint.
+name: baseline

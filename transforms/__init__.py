@@ -1,0 +1,13 @@
+"""Reusable TorchRL transforms for safety-constrained RL.
+
+This package depends on torch, tensordict and torchrl only; it knows nothing of any
+particular environment. The safety transforms read boolean ``collision`` and
+``deviation`` entries (names configurable) that the env or an info reader provides.
+"""
+
+from transforms.episode import EpisodeSum, KeepReward
+from transforms.info import ScalarInfoReader
+from transforms.reward_blend import RewardBlend
+from transforms.safety_terminate import SafetyTerminate
+
+__all__ = ["EpisodeSum", "KeepReward", "RewardBlend", "SafetyTerminate", "ScalarInfoReader"]
