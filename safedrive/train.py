@@ -65,7 +65,10 @@ def make_collector(
         collector = Collector(env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, **common)
     else:
         collector = MultiSyncCollector([env_fn] * cfg.env.num_workers, policy, cat_results="stack", **common)
+    # The collector resets its envs when it is built; reseed, then reset again so that the
+    # first batch already starts from seeded episodes.
     collector.set_seed(cfg.seed)
+    collector.reset()
     return collector
 
 

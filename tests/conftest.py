@@ -1,0 +1,28 @@
+"""Shared helpers: composed configs for fast, real highway-env runs."""
+
+from __future__ import annotations
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import DictConfig, OmegaConf
+
+from safedrive.config import CONF_DIR
+
+# highway-fast-v0 is highway-v0 with a coarser simulation (about 10x faster); the tests use it
+# with short episodes so that a real env steps through resets many times in a few seconds.
+FAST = ["env.id=highway-fast-v0", "env.config.duration=20"]
+TINY_PPO = ["ppo.total_frames=64", "ppo.frames_per_batch=64", "ppo.minibatch_size=32", "ppo.num_epochs=2"]
+
+
+def compose_cfg(*overrides: str) -> DictConfig:
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def plain(node: DictConfig) -> dict:
+    return OmegaConf.to_container(node, resolve=True)
+
+
+@pytest.fixture
+def fast_env_cfg() -> dict:
+    return plain(compose_cfg(*FAST).env)
