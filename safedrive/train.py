@@ -35,7 +35,14 @@ from safedrive.loggers import make_logger
 from safedrive.metrics import batch_metrics
 from safedrive.models import make_actor, make_critic
 
-LOSS_KEYS = ("loss_objective", "loss_critic", "loss_entropy", "kl_approx", "clip_fraction", "entropy")
+LOSS_METRICS = {
+    "loss_objective": "loss/objective",
+    "loss_critic": "loss/critic",
+    "loss_entropy": "loss/entropy",
+    "entropy": "loss/policy_entropy",
+    "kl_approx": "loss/kl_approx",
+    "clip_fraction": "loss/clip_fraction",
+}
 
 
 def seed_everything(seed: int) -> None:
@@ -98,11 +105,11 @@ def ppo_update(
             loss.backward()
             torch.nn.utils.clip_grad_norm_(loss_module.parameters(), ppo_cfg.max_grad_norm)
             optimizer.step()
-            for key in LOSS_KEYS:
+            for key in LOSS_METRICS:
                 if key in losses:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
             updates += 1
-    means = {f"loss/{key.removeprefix('loss_')}": float(total / updates) for key, total in totals.items()}
+    means = {LOSS_METRICS[key]: float(total / updates) for key, total in totals.items()}
     means["optim/lr"] = optimizer.param_groups[0]["lr"]
     return means
 

@@ -64,8 +64,16 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(tmp_path):
     runs = sorted(p for p in sweeps[0].iterdir() if p.is_dir())
     assert [p.name for p in runs] == ["0_baseline_seed42", "1_soft_seed42", "2_hard_seed42"]
 
+    expected = {
+        "train/reward", "train/env_reward", "train/episode_return", "train/env_return", "train/episode_length",
+        "train/collisions_per_episode", "train/deviations_per_episode", "train/speed", "train/episodes",
+        "loss/objective", "loss/critic", "loss/entropy", "loss/policy_entropy", "loss/kl_approx",
+        "loss/clip_fraction", "optim/lr", "perf/fps", "frames",
+    }  # fmt: skip
     wandb_ids = set()
     for run in runs:
+        scalars = run / "csv" / "scalars"
+        assert {str(p.relative_to(scalars).with_suffix("")) for p in scalars.rglob("*.csv")} == expected
         steps = [step for step, _ in read_scalars(run / "csv" / "scalars" / "train" / "env_return.csv")]
         assert steps == [64, 128]
         lengths = read_scalars(run / "csv" / "scalars" / "train" / "episode_length.csv")
