@@ -4,7 +4,7 @@
     python benchmarks/collect_fps.py --env highway-fast-v0 --frames 1024 --workers 2
 
 Measured side by side in one run; the first batch (process start-up, env construction) is excluded by
-collecting one warm-up batch first. Decides how `env.num_workers` > 1 collects.
+collecting one warm-up batch first. Decides how `backend.num_workers` > 1 collects.
 """
 
 from __future__ import annotations
@@ -43,7 +43,7 @@ def main() -> None:
 
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=[f"env.id={args.env}"])
-    env_fn = partial(make_env, OmegaConf.to_container(cfg.env), OmegaConf.to_container(cfg.variant))
+    env_fn = partial(make_env, *(OmegaConf.to_container(cfg[k]) for k in ("env", "backend", "variant")))
     actor = make_actor(70, 5, cfg.model.hidden_sizes, cfg.model.activation)
     total = args.frames * (args.batches + 1)
     common = dict(frames_per_batch=args.frames, total_frames=total)

@@ -23,7 +23,7 @@ from safedrive.train import train
 def measure(env_id: str, frames: int, workers: int) -> tuple[float, float]:
     overrides = [
         f"env.id={env_id}",
-        f"env.num_workers={workers}",
+        f"backend.num_workers={workers}",
         f"ppo.total_frames={frames}",
         "logger=none",
         "progress=false",

@@ -3,6 +3,7 @@
 # e.g. `python -m safedrive.train variant=hard seed=1 ppo.total_frames=70000`.
 defaults:
   - env: highway
+  - backend: gym
   - variant: baseline
   - ppo: paper
   - model: mlp

@@ -9,16 +9,14 @@ from typing import Any
 
 from omegaconf import DictConfig
 
-from safedrive.envs import DEVIATION_MODES
+from safedrive.envpool_backend import envpool_kwargs
+from safedrive.envs import BACKENDS, DEVIATION_MODES
+from safedrive.errors import ConfigError
 from transforms.reward_blend import COUNT_MODES
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-GROUPS = ("env", "variant", "ppo", "model", "logger")
+GROUPS = ("env", "backend", "variant", "ppo", "model", "logger")
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
-
-
-class ConfigError(ValueError):
-    """A config value that is not allowed. The message is one line naming the key."""
 
 
 def group_options(group: str, conf_dir: Path = CONF_DIR) -> list[str]:
@@ -61,7 +59,14 @@ def validate(cfg: DictConfig) -> None:
         env.max_lateral_offset,
         "> 0 (metres)",
     )
-    _require(isinstance(env.num_workers, int) and env.num_workers >= 1, "env.num_workers", env.num_workers, ">= 1")
+
+    backend = cfg.backend
+    _require(backend.name in BACKENDS, "backend.name", backend.name, f"one of {list(BACKENDS)}")
+    batch_keys = ("num_workers",) if backend.name == "gym" else ("num_envs", "num_threads")
+    for key in batch_keys:
+        _require(isinstance(backend[key], int) and backend[key] >= 1, f"backend.{key}", backend[key], ">= 1")
+    if backend.name == "envpool":
+        envpool_kwargs(env.id, env.config)
 
     ppo = cfg.ppo
     for key in ("total_frames", "frames_per_batch", "minibatch_size", "num_epochs"):
@@ -72,11 +77,12 @@ def validate(cfg: DictConfig) -> None:
         ppo.frames_per_batch,
         f"a multiple of ppo.minibatch_size={ppo.minibatch_size}",
     )
+    envs_key = batch_keys[0]
     _require(
-        ppo.frames_per_batch % env.num_workers == 0,
+        ppo.frames_per_batch % backend[envs_key] == 0,
         "ppo.frames_per_batch",
         ppo.frames_per_batch,
-        f"a multiple of env.num_workers={env.num_workers}",
+        f"a multiple of backend.{envs_key}={backend[envs_key]}",
     )
     for key in ("gamma", "gae_lambda"):
         _require(_number(ppo[key]) and 0 < ppo[key] <= 1, f"ppo.{key}", ppo[key], "in (0, 1]")

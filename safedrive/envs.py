@@ -6,7 +6,8 @@ Every backend yields the same entries, which the safety transforms and the train
 - ``collision``, ``deviation``: boolean safety events of this step;
 - ``speed`` (m/s) and ``lateral_offset`` (m from the centre of the ego's lane);
 - ``env_reward``: the env's own reward, kept before any shaping;
-- ``episode_env_reward``, ``episode_collision``, ``episode_deviation``, ``episode_reward`` and
+- ``episode_env_reward``, ``episode_speed`` (the sum of the speeds: the distance driven, in metres at
+  one policy step per second), ``episode_collision``, ``episode_deviation``, ``episode_reward`` and
   ``step_count``: running per-episode statistics, read at ``done`` for the logs.
 """
 
@@ -29,9 +30,11 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from safedrive.envpool_backend import EnvPoolHighwayEnv
 from transforms import EpisodeSum, KeepReward, RewardBlend, SafetyTerminate, ScalarInfoReader
 
 DEVIATION_MODES = ("road", "lateral")
+BACKENDS = ("gym", "envpool")
 
 SIGNAL_DTYPES = {
     "collision": torch.bool,
@@ -81,35 +84,50 @@ def variant_transforms(variant: Mapping[str, Any]) -> list[Transform]:
     return chain
 
 
-def make_env(env_cfg: Mapping[str, Any], variant: Mapping[str, Any], device: str = "cpu") -> EnvBase:
-    """Builds one highway env with the safety signals, the variant's transforms and the episode statistics.
+def make_env(
+    env_cfg: Mapping[str, Any], backend: Mapping[str, Any], variant: Mapping[str, Any], seed: int | None = None
+) -> EnvBase:
+    """Builds the highway env with the safety signals, the variant's transforms and the episode statistics.
 
     Args:
         env_cfg: the ``env`` config group (``id``, ``config``, ``deviation``, ``max_lateral_offset``).
+        backend: the ``backend`` config group: ``name`` ``gym`` (one highway-env env) or ``envpool``
+            (``num_envs`` C++ envs stepped by ``num_threads`` threads).
         variant: the ``variant`` config group (``reward_blend`` and/or ``safety_terminate``, or neither).
-        device: the device of the env's tensors.
+        seed: seeds the env now (``None``: leave it to the caller or the collector).
     """
-    import highway_env  # noqa: F401  (registers the scenarios, also inside spawned workers)
+    if backend["name"] == "envpool":
+        base: EnvBase = EnvPoolHighwayEnv(
+            env_cfg["id"],
+            _plain(env_cfg["config"]),
+            num_envs=backend["num_envs"],
+            num_threads=backend["num_threads"],
+            deviation=env_cfg["deviation"],
+            max_lateral_offset=env_cfg["max_lateral_offset"],
+        )
+        head: list[Transform] = []
+    else:
+        import highway_env  # noqa: F401  (registers the scenarios, also inside spawned workers)
 
-    base = GymEnv(
-        env_cfg["id"],
-        config=_plain(env_cfg["config"]),
-        categorical_action_encoding=True,
-        device=device,
-    )
-    base.set_info_dict_reader(HighwaySafetyReader(base._env, env_cfg["deviation"], env_cfg["max_lateral_offset"]))
-    return TransformedEnv(
+        base = GymEnv(env_cfg["id"], config=_plain(env_cfg["config"]), categorical_action_encoding=True)
+        reader = HighwaySafetyReader(base._env, env_cfg["deviation"], env_cfg["max_lateral_offset"])
+        base.set_info_dict_reader(reader)
+        head = [FlattenObservation(-2, -1, in_keys=["observation"])]
+    env = TransformedEnv(
         base,
         Compose(
-            FlattenObservation(-2, -1, in_keys=["observation"]),
+            *head,
             KeepReward(out_key="env_reward"),
-            EpisodeSum(["env_reward"]),
+            EpisodeSum(["env_reward", "speed"]),
             EpisodeSum(["collision", "deviation"], dtype=torch.int64),
             *variant_transforms(variant),
             RewardSum(),
             StepCounter(),
         ),
     )
+    if seed is not None:
+        env.set_seed(seed)
+    return env
 
 
 def _plain(value: Any) -> Any:

@@ -60,7 +60,7 @@ def resolve_device(name: str) -> torch.device:
 def make_collector(
     env_fn: Callable[[], EnvBase], policy: Any, cfg: DictConfig, device: torch.device
 ) -> Collector | MultiSyncCollector:
-    """One env in this process, or ``env.num_workers`` env processes stepped in lockstep."""
+    """The env (gym: one env; envpool: a batch of envs) in this process, or gym env processes in lockstep."""
     common = dict(
         frames_per_batch=cfg.ppo.frames_per_batch,
         total_frames=cfg.ppo.total_frames,
@@ -68,10 +68,11 @@ def make_collector(
         storing_device=device,
         env_device="cpu",
     )
-    if cfg.env.num_workers == 1:
+    workers = cfg.backend.get("num_workers", 1)
+    if workers == 1:
         collector = Collector(env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, **common)
     else:
-        collector = MultiSyncCollector([env_fn] * cfg.env.num_workers, policy, cat_results="stack", **common)
+        collector = MultiSyncCollector([env_fn] * workers, policy, cat_results="stack", **common)
     # The collector resets its envs when it is built; reseed, then reset again so that the
     # first batch already starts from seeded episodes.
     collector.set_seed(cfg.seed)
@@ -137,8 +138,9 @@ def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
 
     # Env: highway-env with the safety signals and the variant's transforms.
     env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
+    backend_cfg = OmegaConf.to_container(cfg.backend, resolve=True)
     variant_cfg = OmegaConf.to_container(cfg.variant, resolve=True)
-    env_fn = partial(make_env, env_cfg, variant_cfg)
+    env_fn = partial(make_env, env_cfg, backend_cfg, variant_cfg)
     probe = env_fn()
     obs_dim = probe.observation_spec["observation"].shape[-1]
     n_actions = probe.action_spec.space.n

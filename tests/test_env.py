@@ -20,7 +20,7 @@ VARIANTS = ["baseline", "soft", "hard"]
 
 def env_fn(*overrides: str):
     cfg = compose_cfg(*FAST, *overrides)
-    return partial(make_env, plain(cfg.env), plain(cfg.variant))
+    return partial(make_env, plain(cfg.env), plain(cfg.backend), plain(cfg.variant))
 
 
 @pytest.mark.parametrize("variant", VARIANTS)

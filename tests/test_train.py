@@ -90,7 +90,7 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(tmp_path):
 
 
 def test_two_workers_train_and_are_deterministic(tmp_path):
-    overrides = [*FAST, *TINY_PPO, "variant=soft", "env.num_workers=2", "logger=none", "progress=false"]
+    overrides = [*FAST, *TINY_PPO, "variant=soft", "backend.num_workers=2", "logger=none", "progress=false"]
     runs = [train(compose_cfg(*overrides, "seed=3"), tmp_path / name)[0] for name in ("a", "b")]
     assert runs[0] == {**runs[1], "perf/fps": runs[0]["perf/fps"]}
     assert runs[0]["frames"] == 64 and runs[0]["train/episodes"] >= 1

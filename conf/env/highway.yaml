@@ -1,7 +1,5 @@
 # highway-env's highway-v0 with the paper's Table 1 configuration.
 id: highway-v0
-# Parallel env workers for collection (1 = the env runs in the training process).
-num_workers: 1
 # What counts as a deviation: "road" = the ego leaves the road;
 # "lateral" = the ego is more than max_lateral_offset metres from its lane's centre line.
 deviation: road
