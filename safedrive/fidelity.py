@@ -1,0 +1,176 @@
+"""Fidelity of the envpool backend to the gym backend, under fixed policies, with 95% confidence intervals.
+
+    python -m safedrive.fidelity                                  # 100 episodes per policy and backend
+    python -m safedrive.fidelity --episodes 30 --policies idle random
+    python -m safedrive.fidelity --checkpoint outputs/runs/<run>/checkpoint.pt
+
+Both backends run the same env config (``conf/env``) and the same policies:
+
+- ``idle``: always IDLE; ``faster``: always FASTER; ``random``: uniform over the 5 meta-actions;
+- ``trained``: a checkpoint's policy, deterministic (``--checkpoint``).
+
+For each, it reports the mean episode length, the crash rate, the mean speed (m/s) and the env reward
+per step, each over episodes with a 95% Student-t interval, and whether the two backends' intervals
+overlap.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable, Mapping, Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import OmegaConf
+from scipy import stats
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from safedrive.envs import make_env
+from safedrive.models import make_actor
+
+META_ACTIONS = {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
+METRICS = ("episode length", "crash rate", "mean speed (m/s)", "reward per step")
+
+
+class ConstantPolicy:
+    """Always the same meta-action."""
+
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        return td.set("action", torch.full(td.batch_size, self.action, dtype=torch.int64))
+
+
+class RandomPolicy:
+    """Uniform meta-actions from its own seeded generator."""
+
+    def __init__(self, seed: int, n_actions: int = 5) -> None:
+        self.generator = torch.Generator().manual_seed(seed)
+        self.n_actions = n_actions
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        return td.set("action", torch.randint(self.n_actions, td.batch_size, generator=self.generator))
+
+
+def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
+    state = torch.load(checkpoint, weights_only=True)
+    model = state["config"]["model"]
+    first = next(v for k, v in state["policy"].items() if k.endswith("weight"))
+    last = [v for k, v in state["policy"].items() if k.endswith("weight")][-1]
+    actor = make_actor(first.shape[1], last.shape[0], model["hidden_sizes"], model["activation"])
+    actor.load_state_dict(state["policy"])
+
+    def act(td: TensorDictBase) -> TensorDictBase:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return actor(td)
+
+    return act
+
+
+def episodes(env_fn: Callable[[], Any], policy: Callable, count: int, seed: int) -> dict[str, torch.Tensor]:
+    """Per-episode statistics of the first ``count`` episodes that end (a batched env may end a few more)."""
+    collector = Collector(env_fn, policy, frames_per_batch=64, total_frames=-1, trust_policy=True)
+    collector.set_seed(seed)
+    collector.reset()
+    ended: list[TensorDictBase] = []
+    for data in collector:
+        step = data["next"].reshape(-1)
+        ended.append(step[step["done"].squeeze(-1)])
+        if sum(len(chunk) for chunk in ended) >= count:
+            break
+    collector.shutdown()
+    last = torch.cat(ended)[:count]
+    length = last["step_count"].squeeze(-1).to(torch.float64)
+    return {
+        "episode length": length,
+        "crash rate": (last["episode_collision"].squeeze(-1) > 0).to(torch.float64),
+        "mean speed (m/s)": last["episode_speed"].squeeze(-1).to(torch.float64) / length,
+        "reward per step": last["episode_env_reward"].squeeze(-1).to(torch.float64) / length,
+    }
+
+
+def mean_ci(values: torch.Tensor, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and a Student-t confidence interval (zero width for fewer than 2 values or no spread)."""
+    n = values.numel()
+    mean = float(values.mean())
+    if n < 2:
+        return mean, mean, mean
+    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * float(values.std(unbiased=True)) / math.sqrt(n)
+    return mean, mean - half, mean + half
+
+
+def compare(
+    env_cfg: Mapping[str, Any],
+    backends: Mapping[str, Mapping[str, Any]],
+    policies: Mapping[str, Callable],
+    count: int,
+    seed: int,
+) -> list[dict[str, Any]]:
+    """One row per (policy, metric): each backend's (mean, low, high), the episode counts and the overlap."""
+    variant = {"name": "baseline"}
+    rows = []
+    for name, policy in policies.items():
+        results = {}
+        for backend, backend_cfg in backends.items():
+            env_fn = partial(make_env, env_cfg, backend_cfg, variant)
+            results[backend] = episodes(env_fn, policy, count, seed)
+        for metric in METRICS:
+            row: dict[str, Any] = {"policy": name, "metric": metric}
+            for backend, values in results.items():
+                row[backend] = mean_ci(values[metric])
+                row[f"{backend} episodes"] = values[metric].numel()
+            (_, lo_a, hi_a), (_, lo_b, hi_b) = (row[b] for b in backends)
+            row["overlap"] = lo_a <= hi_b and lo_b <= hi_a
+            rows.append(row)
+    return rows
+
+
+def markdown(rows: Sequence[Mapping[str, Any]], backends: Sequence[str]) -> str:
+    head = "| policy | metric | " + " | ".join(f"{b} (95% CI)" for b in backends) + " | CIs overlap |"
+    lines = [head, "|" + "---|" * (len(backends) + 3)]
+    for row in rows:
+        cells = [f"{row[b][0]:.3f} [{row[b][1]:.3f}, {row[b][2]:.3f}]" for b in backends]
+        lines.append(f"| {row['policy']} | {row['metric']} | " + " | ".join(cells) + f" | {row['overlap']} |")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per policy and backend")
+    parser.add_argument(
+        "--policies", nargs="+", default=["idle", "random", "faster"], choices=["idle", "random", "faster"]
+    )
+    parser.add_argument("--checkpoint", type=Path, help="also compare this run's trained policy")
+    parser.add_argument("--env-id", default="highway-v0")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.checkpoint is not None and not args.checkpoint.is_file():
+        parser.error(f"--checkpoint {args.checkpoint} is not a file")
+
+    conf = OmegaConf.load(Path(__file__).resolve().parent.parent / "conf" / "env" / "highway.yaml")
+    env_cfg = {**OmegaConf.to_container(conf, resolve=True), "id": args.env_id}
+    backends = {
+        "gym": {"name": "gym", "num_workers": 1},
+        "envpool": {"name": "envpool", "num_envs": 1, "num_threads": 1},
+    }
+    policies: dict[str, Callable] = {}
+    for name in args.policies:
+        policies[name] = RandomPolicy(args.seed) if name == "random" else ConstantPolicy(META_ACTIONS[name])
+    if args.checkpoint is not None:
+        policies["trained"] = load_policy(args.checkpoint)
+    rows = compare(env_cfg, backends, policies, args.episodes, args.seed)
+    counts = ", ".join(
+        f"{row['policy']}: {row['gym episodes']} / {row['envpool episodes']}" for row in rows[:: len(METRICS)]
+    )
+    print(f"{args.env_id}, episodes (gym / envpool) per policy: {counts}\n")
+    print(markdown(rows, list(backends)))
+
+
+if __name__ == "__main__":
+    main()
