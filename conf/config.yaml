@@ -3,7 +3,7 @@
 # e.g. `python -m safedrive.train variant=hard seed=1 ppo.total_frames=70000`.
 defaults:
   - env: highway
-  - backend: gym
+  - backend: envpool
   - variant: baseline
   - ppo: paper
   - model: mlp
@@ -13,6 +13,8 @@ defaults:
 seed: 42
 # "auto": CUDA when available, else CPU (paper section 4.2). Or "cpu", "cuda", "cuda:1".
 device: auto
+# torch intra-op threads: the networks are small, and one thread beats two here (benchmarks/throughput.py).
+torch_threads: 1
 # Show the progress bar (frames, frames/s, ETA).
 progress: true
 

@@ -51,6 +51,8 @@ def validate(cfg: DictConfig) -> None:
     _require(bool(DEVICES.match(str(cfg.device))), "device", cfg.device, "auto, cpu, cuda or cuda:N")
     _require(isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool), "seed", cfg.seed, "an integer")
 
+    _require(isinstance(cfg.torch_threads, int) and cfg.torch_threads >= 1, "torch_threads", cfg.torch_threads, ">= 1")
+
     env = cfg.env
     _require(env.deviation in DEVIATION_MODES, "env.deviation", env.deviation, f"one of {list(DEVIATION_MODES)}")
     _require(

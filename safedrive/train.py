@@ -134,6 +134,7 @@ def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     seed_everything(cfg.seed)
+    torch.set_num_threads(cfg.torch_threads)
     device = resolve_device(cfg.device)
 
     # Env: highway-env with the safety signals and the variant's transforms.

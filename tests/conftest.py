@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from safedrive.config import CONF_DIR
 
-# highway-fast-v0 is highway-v0 with a coarser simulation (about 10x faster); the tests use it
-# with short episodes so that a real env steps through resets many times in a few seconds.
-FAST = ["env.id=highway-fast-v0", "env.config.duration=20"]
+# The gym backend (the reference) on highway-fast-v0, highway-v0 with a coarser simulation (about 10x
+# faster), with short episodes: a real highway-env env steps through many resets in a few seconds.
+FAST = ["backend=gym", "env.id=highway-fast-v0", "env.config.duration=20"]
 TINY_PPO = ["ppo.total_frames=64", "ppo.frames_per_batch=64", "ppo.minibatch_size=32", "ppo.num_epochs=2"]
 
 
@@ -21,8 +20,3 @@ def compose_cfg(*overrides: str) -> DictConfig:
 
 def plain(node: DictConfig) -> dict:
     return OmegaConf.to_container(node, resolve=True)
-
-
-@pytest.fixture
-def fast_env_cfg() -> dict:
-    return plain(compose_cfg(*FAST).env)

@@ -23,13 +23,13 @@ BAD_VALUES = [
     (["variant=hard", "variant.safety_terminate.deviation_penalty=-1"], "safety_terminate.deviation_penalty", ">= 0"),
     (["variant=hard", "variant.safety_terminate.safe_bonus=-3"], "variant.safety_terminate.safe_bonus", ">= 0"),
     (["ppo.minibatch_size=100"], "ppo.frames_per_batch", "multiple of ppo.minibatch_size=100"),
-    (["backend.num_workers=3"], "ppo.frames_per_batch", "multiple of backend.num_workers=3"),
+    (["backend=gym", "backend.num_workers=3"], "ppo.frames_per_batch", "multiple of backend.num_workers=3"),
     (["ppo.total_frames=0"], "ppo.total_frames", "positive integer"),
     (["ppo.gamma=0"], "ppo.gamma", "(0, 1]"),
     (["ppo.gae_lambda=1.5"], "ppo.gae_lambda", "(0, 1]"),
     (["ppo.lr=-1e-4"], "ppo.lr", "> 0"),
     (["env.deviation=offroad"], "env.deviation", "road"),
-    (["backend.num_workers=0"], "backend.num_workers", ">= 1"),
+    (["backend=gym", "backend.num_workers=0"], "backend.num_workers", ">= 1"),
     (["backend=envpool", "backend.num_envs=3"], "ppo.frames_per_batch", "multiple of backend.num_envs=3"),
     (["backend=envpool", "backend.num_threads=0"], "backend.num_threads", ">= 1"),
     (["backend=envpool", "env.id=merge-v0"], "env.id", "highway-v0, highway-fast-v0"),
@@ -37,6 +37,7 @@ BAD_VALUES = [
     (["backend=envpool", "env.config.observation.type=OccupancyGrid"], "env.config.observation.type", "Kinematics"),
     (["backend=envpool", "env.config.action.type=ContinuousAction"], "env.config.action", "DiscreteMetaAction"),
     (["device=tpu"], "device", "cuda"),
+    (["torch_threads=0"], "torch_threads", ">= 1"),
 ]
 
 
@@ -48,9 +49,10 @@ def test_each_rule_rejects_its_bad_value(overrides, key, allowed):
     assert "\n" not in message and key in message and allowed in message
 
 
+@pytest.mark.parametrize("backend", ["gym", "envpool"])
 @pytest.mark.parametrize("variant", ["baseline", "soft", "hard"])
-def test_the_shipped_configs_are_valid(variant):
-    validate(compose_cfg(f"variant={variant}"))
+def test_the_shipped_configs_are_valid(variant, backend):
+    validate(compose_cfg(f"variant={variant}", f"backend={backend}"))
 
 
 @pytest.mark.parametrize(
@@ -59,6 +61,7 @@ def test_the_shipped_configs_are_valid(variant):
         (["variant=sfot"], "variant='sfot' is not a known variant; allowed: baseline, hard, soft"),
         (["-m", "variant=soft,hadr"], "variant='hadr' is not a known variant"),
         (["logger=tensorboard"], "logger='tensorboard' is not a known logger"),
+        (["backend=cuda"], "backend='cuda' is not a known backend; allowed: envpool, gym"),
     ],
 )
 def test_unknown_group_choices_are_rejected(overrides, message):

@@ -78,7 +78,8 @@ def test_same_seed_same_rollout_other_seed_different():
     assert not torch.equal(first["next", "observation"], other["next", "observation"])
 
 
-def test_training_runs_unchanged_on_envpool(tmp_path):
+def test_training_runs_unchanged_on_envpool_and_is_deterministic(tmp_path):
     cfg = compose_cfg(*ENVPOOL, *TINY_PPO, "variant=hard", "logger=none", "progress=false")
-    history = train(cfg, tmp_path / "run")
-    assert history[-1]["frames"] == 64 and history[-1]["train/episodes"] >= 1
+    first, again = (train(cfg, tmp_path / name)[-1] for name in ("a", "b"))
+    assert first["frames"] == 64 and first["train/episodes"] >= 1
+    assert first == {**again, "perf/fps": first["perf/fps"]}

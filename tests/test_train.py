@@ -48,7 +48,8 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(tmp_path):
         "safedrive.train",
         "-m",
         "variant=baseline,soft,hard",
-        *FAST,
+        "backend.num_envs=4",
+        "env.config.duration=20",
         "ppo.total_frames=128",
         "ppo.frames_per_batch=64",
         "ppo.minibatch_size=32",
@@ -82,7 +83,7 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(tmp_path):
         assert len(offline) == 1 and any(offline[0].glob("*.wandb"))
         wandb_ids.add(offline[0].name.rsplit("-", 1)[-1])
         config = (run / "config.yaml").read_text()
-        assert "${" not in config and "highway-fast-v0" in config
+        assert "${" not in config and "name: envpool" in config
         ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
         assert set(ckpt) == {"policy", "critic", "optimizer", "config", "frames"}
         assert ckpt["frames"] == 128 and ckpt["config"]["variant"]["name"] == run.name.split("_")[1]
