@@ -1,6 +1,6 @@
 """Throughput of both backends, measured side by side in one run on this machine.
 
-    python benchmarks/throughput.py                    # everything (about 15 minutes on 2 cores)
+    python benchmarks/throughput.py                    # everything (about 12 minutes on 2 cores)
     python benchmarks/throughput.py --gym-frames 256   # shorter gym measurements
 
 Measures, with the default config (Table 1 env, baseline variant):
@@ -126,7 +126,7 @@ def training(cfg: DictConfig) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--num-envs", type=int, default=8, help="N, the batched envpool size")
+    parser.add_argument("--num-envs", type=int, default=64, help="N, the batched envpool size")
     parser.add_argument("--num-threads", type=int, default=2)
     parser.add_argument("--seconds", type=float, default=10.0, help="per raw-env measurement")
     parser.add_argument("--gym-frames", type=int, default=1024, help="gym training frames per worker count")

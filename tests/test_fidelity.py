@@ -1,0 +1,41 @@
+"""The fidelity comparison on a small sample, and its confidence intervals by hand."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from conftest import compose_cfg, plain
+
+from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown, mean_ci
+
+
+def test_mean_ci_by_hand():
+    mean, low, high = mean_ci(torch.tensor([1.0, 2.0, 3.0]))
+    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2) * s / sqrt(n), s = 1
+    assert (mean, low, high) == pytest.approx((2.0, 2.0 - half, 2.0 + half))
+    assert mean_ci(torch.tensor([5.0])) == (5.0, 5.0, 5.0)
+    assert mean_ci(torch.ones(4)) == (1.0, 1.0, 1.0)
+
+
+def test_both_backends_agree_on_a_small_sample():
+    env_cfg = plain(compose_cfg("env.id=highway-fast-v0", "env.config.duration=20").env)
+    backends = {
+        "gym": {"name": "gym", "num_workers": 1},
+        "envpool": {"name": "envpool", "num_envs": 1, "num_threads": 1},
+    }
+    policies = {"idle": ConstantPolicy(1), "random": RandomPolicy(0)}
+    rows = compare(env_cfg, backends, policies, count=12, seed=0)
+    assert [(r["policy"], r["metric"]) for r in rows] == [(p, m) for p in policies for m in METRICS]
+    for row in rows:
+        assert row["gym episodes"] == row["envpool episodes"] == 12
+        for backend in backends:
+            mean, low, high = row[backend]
+            assert low <= mean <= high
+        if row["metric"] in ("episode length", "mean speed (m/s)", "reward per step"):
+            assert row["overlap"], row
+    speed = next(r for r in rows if r["metric"] == "mean speed (m/s)")
+    assert 15 < speed["gym"][0] < 35 and 15 < speed["envpool"][0] < 35
+    table = markdown(rows, list(backends))
+    assert table.count("\n") == len(rows) + 1 and "| idle | crash rate |" in table
