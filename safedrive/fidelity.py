@@ -152,6 +152,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
+    if not args.policies and args.checkpoint is None:
+        parser.error("nothing to compare: give --policies or --checkpoint")
 
     conf = OmegaConf.load(Path(__file__).resolve().parent.parent / "conf" / "env" / "highway.yaml")
     env_cfg = {**OmegaConf.to_container(conf, resolve=True), "id": args.env_id}
