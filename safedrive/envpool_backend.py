@@ -51,9 +51,7 @@ SUPPORTED = sorted([*SAME_KEYS, "reward_speed_range", "observation", "action"])
 def envpool_kwargs(scenario: str, config: Mapping[str, Any]) -> dict[str, Any]:
     """Maps a highway-env ``config`` onto EnvPool's keywords; any key it cannot honour is an error."""
     if scenario not in SCENARIOS:
-        raise ConfigError(
-            f"env.id={scenario!r} is not available with env.backend=envpool; allowed: {', '.join(SCENARIOS)}"
-        )
+        raise ConfigError(f"env.id={scenario!r} is not available with backend=envpool; allowed: {', '.join(SCENARIOS)}")
     kwargs: dict[str, Any] = {}
     for key, value in config.items():
         if key in SAME_KEYS:
@@ -66,12 +64,12 @@ def envpool_kwargs(scenario: str, config: Mapping[str, Any]) -> dict[str, Any]:
         elif key == "action":
             if value.get("type") != "DiscreteMetaAction" or set(value) - {"type"}:
                 raise ConfigError(
-                    f"env.config.action={dict(value)} is not supported by env.backend=envpool; "
+                    f"env.config.action={dict(value)} is not supported by backend=envpool; "
                     "allowed: {type: DiscreteMetaAction}"
                 )
         else:
             raise ConfigError(
-                f"env.config.{key} is not supported by env.backend=envpool; supported: {', '.join(SUPPORTED)}"
+                f"env.config.{key} is not supported by backend=envpool; supported: {', '.join(SUPPORTED)}"
             )
     if "duration" in kwargs:
         kwargs["max_episode_steps"] = int(kwargs["duration"])
@@ -85,7 +83,7 @@ def _check_observation(observation: Mapping[str, Any]) -> None:
             continue
         if key not in allowed or (list(value) if key == "features" else value) != allowed[key]:
             raise ConfigError(
-                f"env.config.observation.{key}={value} is not supported by env.backend=envpool; "
+                f"env.config.observation.{key}={value} is not supported by backend=envpool; "
                 f"allowed: vehicles_count, type: Kinematics, features: [{', '.join(FEATURES)}]"
             )
 
