@@ -144,7 +144,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100, help="episodes per policy and backend")
     parser.add_argument(
-        "--policies", nargs="+", default=["idle", "random", "faster"], choices=["idle", "random", "faster"]
+        "--policies", nargs="*", default=["idle", "random", "faster"], choices=["idle", "random", "faster"]
     )
     parser.add_argument("--checkpoint", type=Path, help="also compare this run's trained policy")
     parser.add_argument("--env-id", default="highway-v0")

@@ -39,3 +39,27 @@ def test_both_backends_agree_on_a_small_sample():
     assert 15 < speed["gym"][0] < 35 and 15 < speed["envpool"][0] < 35
     table = markdown(rows, list(backends))
     assert table.count("\n") == len(rows) + 1 and "| idle | crash rate |" in table
+
+
+def test_a_trained_checkpoint_loads_as_a_deterministic_policy(tmp_path):
+    from conftest import TINY_PPO
+    from tensordict import TensorDict
+
+    from safedrive.fidelity import load_policy
+    from safedrive.train import train
+
+    cfg = compose_cfg("backend.num_envs=4", *TINY_PPO, "logger=none", "progress=false")
+    train(cfg, tmp_path / "run")
+    policy = load_policy(tmp_path / "run" / "checkpoint.pt")
+    td = TensorDict({"observation": torch.randn(6, 70)}, [6])
+    first, again = policy(td.clone())["action"], policy(td.clone())["action"]
+    assert first.shape == (6,) and torch.equal(first, again)
+    assert torch.equal(first, policy(td.clone())["logits"].argmax(-1))
+
+
+def test_fidelity_cli_rejects_a_missing_checkpoint(tmp_path, capsys):
+    from safedrive.fidelity import main
+
+    with pytest.raises(SystemExit):
+        main(["--checkpoint", str(tmp_path / "nope.pt")])
+    assert "is not a file" in capsys.readouterr().err
