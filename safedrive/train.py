@@ -171,7 +171,8 @@ def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
 
     history: list[dict[str, float]] = []
     frames = 0
-    progress = tqdm(total=cfg.ppo.total_frames, unit="frames", desc=run_name, disable=not cfg.progress)
+    batches = -(-cfg.ppo.total_frames // cfg.ppo.frames_per_batch)  # the collector completes the last batch
+    progress = tqdm(total=batches * cfg.ppo.frames_per_batch, unit="frames", desc=run_name, disable=not cfg.progress)
     start = time.perf_counter()
     try:
         for data in collector:
