@@ -61,9 +61,8 @@ class RandomPolicy:
 def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
     state = torch.load(checkpoint, weights_only=True)
     model = state["config"]["model"]
-    first = next(v for k, v in state["policy"].items() if k.endswith("weight"))
-    last = [v for k, v in state["policy"].items() if k.endswith("weight")][-1]
-    actor = make_actor(first.shape[1], last.shape[0], model["hidden_sizes"], model["activation"])
+    weights = [value for key, value in state["policy"].items() if key.endswith("weight")]
+    actor = make_actor(weights[0].shape[1], weights[-1].shape[0], model["hidden_sizes"], model["activation"])
     actor.load_state_dict(state["policy"])
 
     def act(td: TensorDictBase) -> TensorDictBase:
