@@ -85,7 +85,11 @@ def variant_transforms(variant: Mapping[str, Any]) -> list[Transform]:
 
 
 def make_env(
-    env_cfg: Mapping[str, Any], backend: Mapping[str, Any], variant: Mapping[str, Any], seed: int | None = None
+    env_cfg: Mapping[str, Any],
+    backend: Mapping[str, Any],
+    variant: Mapping[str, Any],
+    seed: int | None = None,
+    render_mode: str | None = None,
 ) -> EnvBase:
     """Builds the highway env with the safety signals, the variant's transforms and the episode statistics.
 
@@ -95,8 +99,11 @@ def make_env(
             (``num_envs`` C++ envs stepped by ``num_threads`` threads).
         variant: the ``variant`` config group (``reward_blend`` and/or ``safety_terminate``, or neither).
         seed: seeds the env now (``None``: leave it to the caller or the collector).
+        render_mode: highway-env's ``render_mode`` (``"rgb_array"`` renders offscreen); gym backend only.
     """
     if backend["name"] == "envpool":
+        if render_mode is not None:
+            raise ValueError("the envpool backend does not render; use the gym backend for videos")
         base: EnvBase = EnvPoolHighwayEnv(
             env_cfg["id"],
             _plain(env_cfg["config"]),
@@ -109,7 +116,9 @@ def make_env(
     else:
         import highway_env  # noqa: F401  (registers the scenarios, also inside spawned workers)
 
-        base = GymEnv(env_cfg["id"], config=_plain(env_cfg["config"]), categorical_action_encoding=True)
+        base = GymEnv(
+            env_cfg["id"], config=_plain(env_cfg["config"]), categorical_action_encoding=True, render_mode=render_mode
+        )
         reader = HighwaySafetyReader(base._env, env_cfg["deviation"], env_cfg["max_lateral_offset"])
         base.set_info_dict_reader(reader)
         head = [FlattenObservation(-2, -1, in_keys=["observation"])]

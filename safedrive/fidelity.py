@@ -17,7 +17,6 @@ overlap.
 from __future__ import annotations
 
 import argparse
-import math
 from collections.abc import Callable, Mapping, Sequence
 from functools import partial
 from pathlib import Path
@@ -25,13 +24,13 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from scipy import stats
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from safedrive.envs import make_env
-from safedrive.models import make_actor
+from safedrive.runs import load_actor, load_checkpoint, policy_shape
+from safedrive.stats import mean_ci
 
 META_ACTIONS = {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
 METRICS = ("episode length", "crash rate", "mean speed (m/s)", "reward per step")
@@ -59,11 +58,8 @@ class RandomPolicy:
 
 
 def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
-    state = torch.load(checkpoint, weights_only=True)
-    model = state["config"]["model"]
-    weights = [value for key, value in state["policy"].items() if key.endswith("weight")]
-    actor = make_actor(weights[0].shape[1], weights[-1].shape[0], model["hidden_sizes"], model["activation"])
-    actor.load_state_dict(state["policy"])
+    state = load_checkpoint(checkpoint)
+    actor = load_actor(state, *policy_shape(state))
 
     def act(td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
@@ -92,16 +88,6 @@ def episodes(env_fn: Callable[[], Any], policy: Callable, count: int, seed: int)
         "mean speed (m/s)": last["episode_speed"].squeeze(-1).to(torch.float64) / length,
         "reward per step": last["episode_env_reward"].squeeze(-1).to(torch.float64) / length,
     }
-
-
-def mean_ci(values: torch.Tensor, level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and a Student-t confidence interval (zero width for fewer than 2 values or no spread)."""
-    n = values.numel()
-    mean = float(values.mean())
-    if n < 2:
-        return mean, mean, mean
-    half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * float(values.std(unbiased=True)) / math.sqrt(n)
-    return mean, mean - half, mean + half
 
 
 def compare(

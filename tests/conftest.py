@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
@@ -20,3 +26,35 @@ def compose_cfg(*overrides: str) -> DictConfig:
 
 def plain(node: DictConfig) -> dict:
     return OmegaConf.to_container(node, resolve=True)
+
+
+SWEEP = [
+    "variant=baseline,soft,hard",
+    "seed=1,2",
+    "backend.num_envs=4",
+    "env.config.duration=20",
+    "ppo.total_frames=128",
+    "ppo.frames_per_batch=64",
+    "ppo.minibatch_size=32",
+    "ppo.num_epochs=2",
+    "progress=false",
+]
+
+
+@pytest.fixture(scope="session")
+def sweep_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A real Hydra multirun, 3 variants x 2 seeds on envpool, CSV and offline wandb on; made once per session."""
+    root = tmp_path_factory.mktemp("sweep")
+    command = [sys.executable, "-m", "safedrive.train", "-m", *SWEEP, f"hydra.sweep.dir={root / 'multirun'}"]
+    env = {**os.environ, "WANDB_SILENT": "true"}
+    result = subprocess.run(command, cwd=root, env=env, capture_output=True, text=True, timeout=900)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return root / "multirun"
+
+
+@pytest.fixture(scope="session")
+def evaluated_sweep(sweep_dir: Path) -> tuple[Path, list[dict]]:
+    """The sweep above with an ``eval.json`` in every run (8 episodes each, 4 envpool envs)."""
+    from safedrive.evaluate import main
+
+    return sweep_dir, main([str(sweep_dir), "--episodes", "8", "--num-envs", "4"])

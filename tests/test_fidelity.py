@@ -2,21 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
 from conftest import compose_cfg, plain
 
-from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown, mean_ci
-
-
-def test_mean_ci_by_hand():
-    mean, low, high = mean_ci(torch.tensor([1.0, 2.0, 3.0]))
-    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2) * s / sqrt(n), s = 1
-    assert (mean, low, high) == pytest.approx((2.0, 2.0 - half, 2.0 + half))
-    assert mean_ci(torch.tensor([5.0])) == (5.0, 5.0, 5.0)
-    assert mean_ci(torch.ones(4)) == (1.0, 1.0, 1.0)
+from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown
 
 
 def test_both_backends_agree_on_a_small_sample():

@@ -3,17 +3,12 @@
 from __future__ import annotations
 
 import csv
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import torch
 from conftest import FAST, TINY_PPO, compose_cfg
 
 from safedrive.train import train
-
-REPO = Path(__file__).resolve().parent.parent
 
 
 def first_iteration(tmp_path: Path, seed: int, name: str) -> dict[str, float]:
@@ -41,29 +36,12 @@ def read_scalars(path: Path) -> list[tuple[int, float]]:
         return [(int(step), float(value)) for step, value in csv.reader(handle)]
 
 
-def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(tmp_path):
-    command = [
-        sys.executable,
-        "-m",
-        "safedrive.train",
-        "-m",
-        "variant=baseline,soft,hard",
-        "backend.num_envs=4",
-        "env.config.duration=20",
-        "ppo.total_frames=128",
-        "ppo.frames_per_batch=64",
-        "ppo.minibatch_size=32",
-        "ppo.num_epochs=2",
-        "progress=false",
+def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(sweep_dir):
+    runs = sorted((p for p in sweep_dir.iterdir() if p.is_dir()), key=lambda p: int(p.name.split("_")[0]))
+    names = [
+        f"{i}_{v}_seed{s}" for i, (v, s) in enumerate((v, s) for v in ("baseline", "soft", "hard") for s in (1, 2))
     ]
-    env = {**os.environ, "WANDB_SILENT": "true"}
-    result = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert result.returncode == 0, result.stderr[-3000:]
-
-    sweeps = list((tmp_path / "outputs" / "multirun").iterdir())
-    assert len(sweeps) == 1
-    runs = sorted(p for p in sweeps[0].iterdir() if p.is_dir())
-    assert [p.name for p in runs] == ["0_baseline_seed42", "1_soft_seed42", "2_hard_seed42"]
+    assert [p.name for p in runs] == names
 
     expected = {
         "train/reward", "train/env_reward", "train/episode_return", "train/env_return", "train/episode_length",
@@ -87,7 +65,7 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(tmp_path):
         ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
         assert set(ckpt) == {"policy", "critic", "optimizer", "config", "frames"}
         assert ckpt["frames"] == 128 and ckpt["config"]["variant"]["name"] == run.name.split("_")[1]
-    assert len(wandb_ids) == 3
+    assert len(wandb_ids) == 6
 
 
 def test_two_workers_train_and_are_deterministic(tmp_path):

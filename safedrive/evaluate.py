@@ -1,0 +1,217 @@
+"""Evaluate trained runs: N episodes of the final policy, every metric with a 95% confidence interval.
+
+    python -m safedrive.evaluate outputs/runs/<run>                 # 100 episodes, deterministic policy
+    python -m safedrive.evaluate outputs/multirun/<time>            # every run of a sweep
+    python -m safedrive.evaluate <run> --stochastic --backend gym --episodes 30
+    python -m safedrive.evaluate <run> --video 3                    # also 3 episodes to mp4 (gym backend)
+
+Each run is evaluated on the plain task: the run's env config with no safety transform, so that every
+variant is measured on the same thing. The policy is deterministic (the most likely meta-action) unless
+``--stochastic``. The evaluation envs are seeded with ``--seed`` (default 12345), not the training seed;
+both are recorded. Writes ``eval.json`` (``eval_stochastic.json``) in each run directory:
+
+- ``env_return``: the env's own (unshaped) episode return; ``episode_length`` (policy steps);
+- ``collision_rate`` / ``deviation_rate``: the share of episodes with at least one collision / deviation;
+- ``mean_speed`` (m/s, per episode) and ``distance`` (m: the sum of the speeds over the policy steps,
+  times the policy period);
+- ``collisions_per_100km``: all collisions over all distance.
+
+Intervals: Student t for means, Wilson for rates, a delta-method t interval for collisions per 100 km.
+With a batched backend each env contributes a fixed quota of its own first episodes, so short episodes
+are not over-sampled by ending first.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import ExplorationType
+
+from safedrive.envs import make_env
+from safedrive.errors import ConfigError
+from safedrive.runs import find_runs, load_actor, load_checkpoint, policy_shape
+from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
+from safedrive.video import log_videos_to_wandb, record_videos
+
+METRICS = {
+    "env_return": "env return",
+    "episode_length": "episode length (steps)",
+    "collision_rate": "collision rate",
+    "deviation_rate": "deviation rate",
+    "mean_speed": "mean speed (m/s)",
+    "distance": "distance (m)",
+    "collisions_per_100km": "collisions / 100 km",
+}
+PLAIN_TASK = {"name": "baseline"}
+DEFAULT_SEED = 12345
+
+
+def eval_backend(name: str, num_envs: int) -> dict[str, Any]:
+    if name == "gym":
+        return {"name": "gym", "num_workers": 1}
+    return {"name": "envpool", "num_envs": num_envs, "num_threads": min(num_envs, 2)}
+
+
+def run_episodes(
+    env_fn: Any, actor: Any, count: int, num_envs: int, seed: int, stochastic: bool
+) -> dict[str, np.ndarray]:
+    """Per-episode statistics: env ``i`` contributes its first ``count // num_envs`` (+1) episodes."""
+    quota = [count // num_envs + (i < count % num_envs) for i in range(num_envs)]
+    torch.manual_seed(seed)
+    collector = Collector(
+        env_fn,
+        actor,
+        frames_per_batch=num_envs * 32,
+        total_frames=-1,
+        exploration_type=ExplorationType.RANDOM if stochastic else ExplorationType.DETERMINISTIC,
+        auto_register_policy_transforms=False,
+    )
+    collector.set_seed(seed)
+    collector.reset()
+    kept: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]
+    try:
+        for data in collector:
+            steps = data["next"].reshape(num_envs, -1)
+            for i, env_steps in enumerate(steps):
+                ended = env_steps[env_steps["done"].squeeze(-1)]
+                have = sum(len(chunk) for chunk in kept[i])
+                kept[i].append(ended[: max(0, quota[i] - have)])
+            if all(sum(len(chunk) for chunk in kept[i]) >= quota[i] for i in range(num_envs)):
+                break
+    finally:
+        collector.shutdown()
+    last = torch.cat([chunk for chunks in kept for chunk in chunks])
+
+    def column(key: str) -> np.ndarray:
+        return last[key].reshape(-1).to(torch.float64).numpy()
+
+    length = column("step_count")
+    return {
+        "env_return": column("episode_env_reward"),
+        "episode_length": length,
+        "collisions": column("episode_collision"),
+        "deviations": column("episode_deviation"),
+        "speed_sum": column("episode_speed"),
+    }
+
+
+def summarize(episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[str, Interval]:
+    n = episodes["episode_length"].size
+    distance = episodes["speed_sum"] / policy_frequency
+    per_100km = ratio_ci(episodes["collisions"], distance / 1e5)
+    return {
+        "env_return": mean_ci(episodes["env_return"]),
+        "episode_length": mean_ci(episodes["episode_length"]),
+        "collision_rate": wilson_ci(int((episodes["collisions"] > 0).sum()), n),
+        "deviation_rate": wilson_ci(int((episodes["deviations"] > 0).sum()), n),
+        "mean_speed": mean_ci(episodes["speed_sum"] / episodes["episode_length"]),
+        "distance": mean_ci(distance),
+        "collisions_per_100km": per_100km,
+    }
+
+
+def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """Evaluates one run directory and writes its ``eval.json``; returns what it wrote."""
+    state = load_checkpoint(run_dir / "checkpoint.pt")
+    cfg = state["config"]
+    num_envs = 1 if args.backend == "gym" else args.num_envs
+    env_fn = partial(make_env, cfg["env"], eval_backend(args.backend, num_envs), PLAIN_TASK)
+    probe = env_fn()
+    obs_dim, n_actions = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
+    probe.close()
+    if policy_shape(state) != (obs_dim, n_actions):
+        raise ConfigError(
+            f"{run_dir}: the policy takes {policy_shape(state)[0]} observations and {policy_shape(state)[1]} actions,"
+            f" the env of its config gives {obs_dim} and {n_actions}: an incompatible config"
+        )
+    actor = load_actor(state, obs_dim, n_actions)
+    episodes = run_episodes(env_fn, actor, args.episodes, num_envs, args.seed, args.stochastic)
+    policy_frequency = float(cfg["env"]["config"].get("policy_frequency", 1))
+    metrics = summarize(episodes, policy_frequency)
+    result: dict[str, Any] = {
+        "run": str(run_dir),
+        "variant": cfg["variant"]["name"],
+        "train_seed": cfg["seed"],
+        "eval_seed": args.seed,
+        "frames": state["frames"],
+        "episodes": args.episodes,
+        "backend": args.backend,
+        "num_envs": num_envs,
+        "policy": "stochastic" if args.stochastic else "deterministic",
+        "confidence": 0.95,
+        "metrics": {name: dict(zip(("mean", "low", "high"), value, strict=True)) for name, value in metrics.items()},
+        "per_episode": {name: values.tolist() for name, values in episodes.items()},
+    }
+    if args.video:
+        videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
+        result["videos"] = [str(path) for path in videos]
+        if cfg["logger"].get("wandb"):
+            log_videos_to_wandb(run_dir, videos, result["metrics"])
+    name = "eval_stochastic.json" if args.stochastic else "eval.json"
+    tmp = run_dir / f".{name}.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(run_dir / name)
+    return result
+
+
+def table(results: Sequence[dict[str, Any]]) -> str:
+    head = "| run | " + " | ".join(METRICS.values()) + " |"
+    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    for result in results:
+        cells = []
+        for name in METRICS:
+            value = result["metrics"][name]
+            cells.append(f"{value['mean']:.3g} [{value['low']:.3g}, {value['high']:.3g}]")
+        lines.append(f"| {Path(result['run']).name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("path", type=Path, help="a run directory, or a multirun directory of runs")
+    parser.add_argument("--episodes", type=int, default=100, help="episodes per run (default 100)")
+    parser.add_argument("--backend", choices=["envpool", "gym"], default="envpool")
+    parser.add_argument("--num-envs", type=int, default=10, help="envpool envs (default 10)")
+    parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"evaluation seed (default {DEFAULT_SEED})")
+    parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
+    parser.add_argument("--video", type=int, default=0, metavar="K", help="record K episodes to mp4 (gym backend)")
+    args = parser.parse_args(argv)
+    for flag, value, low in (
+        ("--episodes", args.episodes, 1),
+        ("--num-envs", args.num_envs, 1),
+        ("--video", args.video, 0),
+    ):
+        if value < low:
+            parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
+    if args.backend == "envpool" and args.num_envs > args.episodes:
+        args.num_envs = args.episodes
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    args = parse_args(argv)
+    try:
+        runs = find_runs(args.path)
+        for run in runs:  # fail on any bad run before evaluating the first
+            load_checkpoint(run / "checkpoint.pt")
+        results = [evaluate_run(run, args) for run in runs]
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    print(f"{args.episodes} episodes per run, {results[0]['policy']} policy, {args.backend} backend, seed {args.seed}")
+    print(table(results))
+    return results
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,109 @@
+"""The report's figures: curves over seeds with 95% bands, one colour per variant in every figure."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from scipy import stats
+
+DPI = 100
+CURVE_SIZE = (11.0, 4.0)  # inches: 1100 x 400 pixels
+SINGLE_SIZE = (7.0, 4.5)  # 700 x 450 pixels
+COLOURS = {"baseline": "#1f77b4", "soft": "#2ca02c", "hard": "#d62728", "lagrangian": "#9467bd"}
+TITLES = {"baseline": "PPO-Baseline", "soft": "PPO-Soft", "hard": "PPO-Hard", "lagrangian": "PPO-Lagrangian"}
+EXTRA = ["#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
+
+
+def colour(variant: str, order: Sequence[str]) -> str:
+    if variant in COLOURS:
+        return COLOURS[variant]
+    others = [name for name in order if name not in COLOURS]
+    return EXTRA[others.index(variant) % len(EXTRA)]
+
+
+def title(variant: str) -> str:
+    return TITLES.get(variant, variant)
+
+
+def band(matrix: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Mean over seeds (columns) and a Student-t band, per row; rows with one seed get a zero-width band."""
+    n = np.sum(~np.isnan(matrix), axis=1)
+    with warnings.catch_warnings(), np.errstate(invalid="ignore", divide="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)  # rows with a single seed
+        mean = np.nanmean(matrix, axis=1)
+        sd = np.nanstd(matrix, axis=1, ddof=1) if matrix.shape[1] > 1 else np.zeros(len(matrix))
+        t = stats.t.ppf(0.5 + level / 2, np.maximum(n - 1, 1))
+        half = np.where(n > 1, t * sd / np.sqrt(np.maximum(n, 1)), 0.0)
+    return mean, mean - half, mean + half
+
+
+def _curve(ax, frames: np.ndarray, matrix: np.ndarray, colour_: str, label: str, style: str = "-") -> None:
+    mean, low, high = band(matrix)
+    ax.plot(frames, mean, style, color=colour_, label=label, linewidth=1.8)
+    ax.fill_between(frames, low, high, color=colour_, alpha=0.2, linewidth=0)
+
+
+def training_figure(
+    path: Path, variant: str, order: Sequence[str], curves: Mapping[str, tuple[np.ndarray, np.ndarray]], seeds: int
+) -> None:
+    """Figures 1-3: episode return (training and env) and episode length against frames, for one variant."""
+    c = colour(variant, order)
+    fig, (left, right) = plt.subplots(1, 2, figsize=CURVE_SIZE, dpi=DPI)
+    frames, shaped = curves["train/episode_return"]
+    _curve(left, frames, shaped, c, "training reward (the variant's shaped return)")
+    frames, env = curves["train/env_return"]
+    _curve(left, frames, env, "#444444", "env reward (unshaped return)", "--")
+    left.set(title="Average episode return", xlabel="training frames", ylabel="return per episode")
+    left.legend(loc="lower right", fontsize=8)
+    frames, length = curves["train/episode_length"]
+    _curve(right, frames, length, c, "episode length")
+    right.set(title="Average episode length", xlabel="training frames", ylabel="episode length (policy steps)")
+    fig.suptitle(f"{title(variant)}: mean over {seeds} seeds, 95% t band")
+    for ax in (left, right):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def length_boxplot(path: Path, samples: Mapping[str, np.ndarray], order: Sequence[str], cutoff: str) -> None:
+    """Figure 4: the distribution of per-batch mean episode lengths once training has stabilised."""
+    fig, ax = plt.subplots(figsize=SINGLE_SIZE, dpi=DPI)
+    names = [name for name in order if name in samples]
+    boxes = ax.boxplot([samples[name] for name in names], patch_artist=True, widths=0.5)
+    for patch, name in zip(boxes["boxes"], names, strict=True):
+        patch.set(facecolor=colour(name, order), alpha=0.5)
+    ax.set_xticks(range(1, len(names) + 1), [title(name) for name in names])
+    ax.set(
+        title=f"Average episode length {cutoff} (batches pooled over seeds)",
+        ylabel="mean episode length per batch (policy steps)",
+        xlabel="variant",
+    )
+    ax.grid(alpha=0.3, axis="y")
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def metric_figure(
+    path: Path, curves: Mapping[str, tuple[np.ndarray, np.ndarray]], order: Sequence[str], heading: str, ylabel: str
+) -> None:
+    """All variants' curves of one metric against frames, in one axes."""
+    fig, ax = plt.subplots(figsize=SINGLE_SIZE, dpi=DPI)
+    for name in order:
+        if name in curves:
+            frames, matrix = curves[name]
+            _curve(ax, frames, matrix, colour(name, order), f"{title(name)} ({matrix.shape[1]} seeds)")
+    ax.set(title=heading, xlabel="training frames", ylabel=ylabel)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)

@@ -1,0 +1,267 @@
+"""Report a sweep: the paper's Figures 1-4 over seeds, collisions against frames, and the final table.
+
+    python -m safedrive.evaluate outputs/multirun/<time>      # first: eval.json in every run
+    python -m safedrive.report outputs/multirun/<time>        # then: PNGs and report.md in <time>/report/
+
+Runs are grouped by variant (``variant.name`` in each run's ``config.yaml``); each seed is one sample.
+
+- Curves (Figures 1-3, collisions): each seed's CSV series is smoothed by a trailing mean over
+  ``--smooth`` batches; the line is the mean over seeds and the band its 95% Student-t interval.
+- Figure 4: the per-batch mean episode length of every batch after training "stabilised", pooled over
+  seeds. Default cut-off: the second half of each run's frames (``--stable-fraction 0.5``). The paper's
+  "(episode>70)" is ``--stable-after-episodes 70``; with 64 envs the first batch alone holds about 150
+  episodes, so that reading keeps almost every batch, the untrained first ones included.
+- The final table: each run's ``eval.json`` gives one value per seed; the cell is the mean over seeds with
+  a 95% t interval. Two variants differ significantly on a metric when Welch's two-sided t-test on the
+  per-seed values, Holm-Bonferroni corrected over the pairs of variants, gives p < 0.05.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import itertools
+import json
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from safedrive import plots
+from safedrive.errors import ConfigError
+from safedrive.evaluate import METRICS
+from safedrive.stats import holm, mean_ci, welch_p
+
+ORDER = ["baseline", "soft", "hard", "lagrangian"]
+CURVES = ("train/episode_return", "train/env_return", "train/episode_length", "train/collisions_per_episode")
+
+
+@dataclass
+class Cutoff:
+    """Where Figure 4 starts: past ``fraction`` of a run's frames, or past its first ``episodes`` episodes."""
+
+    fraction: float = 0.5
+    episodes: int | None = None
+
+    @property
+    def label(self) -> str:
+        if self.episodes is not None:
+            return f"after episode {self.episodes}"
+        return f"after {self.fraction:.0%} of the frames"
+
+
+@dataclass
+class Run:
+    path: Path
+    variant: str
+    seed: int
+    scalars: dict[str, dict[int, float]]
+    evaluation: dict[str, Any] | None
+
+
+def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
+    scalars = {}
+    for path in csv_dir.rglob("*.csv"):
+        with path.open() as handle:
+            scalars[str(path.relative_to(csv_dir).with_suffix(""))] = {int(s): float(v) for s, v in csv.reader(handle)}
+    return scalars
+
+
+def load_runs(path: Path, eval_file: str) -> list[Run]:
+    """The runs under ``path`` (or ``path`` itself) that have a config and CSV scalars."""
+    if not path.is_dir():
+        raise ConfigError(f"{path} is not a directory")
+    candidates = [path] if (path / "config.yaml").is_file() else sorted(p for p in path.iterdir() if p.is_dir())
+    runs = []
+    for run_dir in candidates:
+        csv_dir = run_dir / "csv" / "scalars"
+        if not (run_dir / "config.yaml").is_file() or not any(csv_dir.rglob("*.csv")):
+            continue
+        cfg = OmegaConf.load(run_dir / "config.yaml")
+        scalars = read_scalars(csv_dir)
+        missing = [name for name in (*CURVES, "train/episodes") if name not in scalars]
+        if missing:
+            raise ConfigError(f"{run_dir}: its CSV logs lack {', '.join(missing)} (looked in {csv_dir})")
+        eval_path = run_dir / eval_file
+        evaluation = json.loads(eval_path.read_text()) if eval_path.is_file() else None
+        runs.append(Run(run_dir, str(cfg.variant.name), int(cfg.seed), scalars, evaluation))
+    if not runs:
+        raise ConfigError(f"no runs in {path}: looked for */config.yaml with CSV logs in */csv/scalars/")
+    return runs
+
+
+def variant_order(runs: Sequence[Run]) -> list[str]:
+    names = {run.variant for run in runs}
+    return [name for name in ORDER if name in names] + sorted(names - set(ORDER))
+
+
+def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` values present (NaN: absent), at each index."""
+    out = np.full_like(values, np.nan)
+    for i in range(len(values)):
+        chunk = values[max(0, i - window + 1) : i + 1]
+        if not np.isnan(values[i]) and np.any(~np.isnan(chunk)):
+            out[i] = np.nanmean(chunk)
+    return out
+
+
+def curve_matrix(runs: Sequence[Run], metric: str, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """(frames, [frames x seeds]) with NaN where a seed logged nothing (no episode ended in that batch)."""
+    frames = np.array(sorted({step for run in runs for step in run.scalars[metric]}))
+    columns = []
+    for run in runs:
+        series = np.array([run.scalars[metric].get(int(step), np.nan) for step in frames])
+        columns.append(trailing_mean(series, window))
+    return frames, np.stack(columns, axis=1)
+
+
+def stable_lengths(runs: Sequence[Run], cutoff: Cutoff) -> np.ndarray:
+    """Per-batch mean episode lengths of the batches past the cut-off, pooled over runs."""
+    samples = []
+    for run in runs:
+        steps = sorted(run.scalars["train/episodes"])
+        seen = np.cumsum([run.scalars["train/episodes"][step] for step in steps])
+        lengths = run.scalars["train/episode_length"]
+        for step, episodes in zip(steps, seen, strict=True):
+            past = episodes > cutoff.episodes if cutoff.episodes is not None else step > cutoff.fraction * steps[-1]
+            if past and step in lengths:
+                samples.append(lengths[step])
+    return np.array(samples)
+
+
+def final_table(
+    groups: dict[str, list[Run]],
+) -> tuple[dict[str, dict[str, tuple[float, float, float, int]]], list[dict]]:
+    """Per variant and metric: (mean over seeds, low, high, seeds); and the pairwise tests."""
+    values = {
+        name: {metric: [run.evaluation["metrics"][metric]["mean"] for run in runs] for metric in METRICS}
+        for name, runs in groups.items()
+    }
+    cells = {name: {m: (*mean_ci(v), len(v)) for m, v in metrics.items()} for name, metrics in values.items()}
+    tests = []
+    for metric in METRICS:
+        pairs = list(itertools.combinations(groups, 2))
+        raw = [welch_p(values[a][metric], values[b][metric]) for a, b in pairs]
+        for (a, b), p, adjusted in zip(pairs, raw, holm(raw), strict=True):
+            diff = float(np.mean(values[a][metric]) - np.mean(values[b][metric]))
+            tests.append({"metric": metric, "a": a, "b": b, "diff": diff, "p": p, "p_holm": adjusted})
+    return cells, tests
+
+
+def markdown_table(cells: dict[str, dict[str, tuple[float, float, float, int]]]) -> str:
+    names = list(cells)
+    head = "| metric | " + " | ".join(f"{plots.title(n)} ({cells[n]['env_return'][3]} seeds)" for n in names) + " |"
+    lines = [head, "|" + "---|" * (len(names) + 1)]
+    for metric, label in METRICS.items():
+        row = [f"{cells[n][metric][0]:.3g} [{cells[n][metric][1]:.3g}, {cells[n][metric][2]:.3g}]" for n in names]
+        lines.append(f"| {label} | " + " | ".join(row) + " |")
+    return "\n".join(lines)
+
+
+def markdown_tests(tests: Sequence[dict]) -> str:
+    lines = [
+        "| metric | pair | difference (a - b) | p (Welch) | p (Holm) | significant at 0.05 |",
+        "|---|---|---|---|---|---|",
+    ]
+    for t in tests:
+        pair = f"{plots.title(t['a'])} - {plots.title(t['b'])}"
+        sig = "yes" if t["p_holm"] < 0.05 else "no"
+        lines.append(
+            f"| {METRICS[t['metric']]} | {pair} | {t['diff']:.3g} | {t['p']:.3g} | {t['p_holm']:.3g} | {sig} |"
+        )
+    return "\n".join(lines)
+
+
+def figure_sections(groups: dict[str, list[Run]], out_dir: Path, smooth: int, cutoff: Cutoff) -> list[str]:
+    order = list(groups)
+    lines = [f"Curves: trailing mean over {smooth} batches per seed, then the mean over seeds with a 95% t band.", ""]
+    for number, (name, group) in enumerate(groups.items(), start=1):
+        curves = {metric: curve_matrix(group, metric, smooth) for metric in CURVES[:3]}
+        figure = f"fig{number}_{name}.png"
+        plots.training_figure(out_dir / figure, name, order, curves, len(group))
+        lines += [f"## Figure {number}: {plots.title(name)}", "", f"![{plots.title(name)}]({figure})", ""]
+    samples = {name: stable_lengths(group, cutoff) for name, group in groups.items()}
+    samples = {name: values for name, values in samples.items() if values.size}
+    plots.length_boxplot(out_dir / "fig4_episode_length.png", samples, order, cutoff.label)
+    lines += [f"## Figure 4: episode length {cutoff.label}", "", "![episode length](fig4_episode_length.png)", ""]
+    for name, values in samples.items():
+        q1, median, q3 = np.percentile(values, [25, 50, 75])
+        lines.append(
+            f"- {plots.title(name)}: median {median:.1f}, quartiles {q1:.1f} to {q3:.1f}, {values.size} batches"
+        )
+    collisions = {name: curve_matrix(group, "train/collisions_per_episode", smooth) for name, group in groups.items()}
+    plots.metric_figure(
+        out_dir / "fig5_collisions.png", collisions, order, "Collision rate during training", "collisions per episode"
+    )
+    return [*lines, "", "## Collisions per episode during training", "", "![collisions](fig5_collisions.png)", ""]
+
+
+def evaluation_section(runs: Sequence[Run], groups: dict[str, list[Run]], path: Path, eval_file: str) -> list[str]:
+    missing = [str(r.path) for r in runs if r.evaluation is None]
+    lines = ["## Final evaluation", ""]
+    if len(missing) == len(runs):
+        return [*lines, f"No run has {eval_file}: run `python -m safedrive.evaluate {path}` first."]
+    if missing:
+        raise ConfigError(f"{len(missing)} runs lack {eval_file}, e.g. {missing[0]}; evaluate them all first")
+    cells, tests = final_table(groups)
+    first = runs[0].evaluation
+    setup = f"{first['episodes']} episodes per run, {first['policy']} policy, {first['backend']} backend"
+    return [
+        *lines,
+        f"{setup}, eval seed {first['eval_seed']}; mean over seeds with a 95% t interval.",
+        "",
+        markdown_table(cells),
+        "",
+        "Welch's two-sided t-test on per-seed values, Holm-Bonferroni over the pairs of each metric:",
+        "",
+        markdown_tests(tests),
+    ]
+
+
+def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_file: str) -> str:
+    """Writes the figures and ``report.md`` to ``out_dir``; returns the markdown."""
+    runs = load_runs(path, eval_file)
+    groups = {
+        name: sorted((r for r in runs if r.variant == name), key=lambda r: r.seed) for name in variant_order(runs)
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    lines = [f"# Report: {path}", "", "| variant | seeds | runs |", "|---|---|---|"]
+    lines += [f"| {plots.title(n)} | {', '.join(str(r.seed) for r in g)} | {len(g)} |" for n, g in groups.items()]
+    lines += ["", *figure_sections(groups, out_dir, smooth, cutoff), *evaluation_section(runs, groups, path, eval_file)]
+    text = "\n".join(lines) + "\n"
+    (out_dir / "report.md").write_text(text)
+    return text
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("path", type=Path, help="a multirun directory (or one run directory)")
+    parser.add_argument("--out", type=Path, help="output directory (default: <path>/report)")
+    parser.add_argument("--smooth", type=int, default=3, help="trailing-mean window in batches (default 3; 1 = none)")
+    parser.add_argument(
+        "--stable-fraction", type=float, default=0.5, help="Figure 4: batches past this share of the frames (0.5)"
+    )
+    parser.add_argument("--stable-after-episodes", type=int, help="Figure 4: batches past this many episodes instead")
+    parser.add_argument("--eval-file", default="eval.json", help="eval.json or eval_stochastic.json")
+    args = parser.parse_args(argv)
+    if args.smooth < 1:
+        parser.error(f"--smooth={args.smooth} is not allowed; --smooth must be >= 1")
+    if not 0 <= args.stable_fraction < 1:
+        parser.error(f"--stable-fraction={args.stable_fraction} is not allowed; it must be in [0, 1)")
+    if args.stable_after_episodes is not None and args.stable_after_episodes < 0:
+        parser.error(f"--stable-after-episodes={args.stable_after_episodes} is not allowed; it must be >= 0")
+    cutoff = Cutoff(args.stable_fraction, args.stable_after_episodes)
+    try:
+        text = build_report(args.path, args.out or args.path / "report", args.smooth, cutoff, args.eval_file)
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

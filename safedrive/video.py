@@ -1,0 +1,81 @@
+"""Episode videos: highway-env renders offscreen (gym backend), imageio-ffmpeg writes the mp4."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import imageio.v2 as imageio
+import numpy as np
+from torchrl.envs import ExplorationType, set_exploration_type
+
+from safedrive.envs import make_env
+
+GYM = {"name": "gym", "num_workers": 1}
+
+
+class FrameRecorder:
+    """Collects highway-env's frames, the intermediate simulation frames of each policy step included.
+
+    highway-env hands every simulation frame to its "record video wrapper" through ``_capture_frame``;
+    this object takes that place and keeps the frames in memory.
+    """
+
+    def __init__(self, raw_env: Any) -> None:
+        self.env = raw_env
+        self.frames: list[np.ndarray] = []
+        self.frames_per_sec = 0  # set by highway-env; the mp4 plays in real time instead
+
+    def _capture_frame(self) -> None:
+        self.frames.append(np.asarray(self.env.render()))
+
+
+def record_videos(
+    cfg: Mapping[str, Any], actor: Any, count: int, seed: int, out_dir: Path, stochastic: bool = False
+) -> list[Path]:
+    """Writes ``count`` episodes of ``actor`` on the plain task to ``out_dir/episode_<j>.mp4`` (seed ``seed + j``)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    env = make_env(cfg["env"], GYM, {"name": "baseline"}, render_mode="rgb_array")
+    raw = env.base_env._env.unwrapped
+    paths = []
+    exploration = ExplorationType.RANDOM if stochastic else ExplorationType.DETERMINISTIC
+    try:
+        for episode in range(count):
+            recorder = FrameRecorder(raw)
+            raw.set_record_video_wrapper(recorder)
+            env.set_seed(seed + episode)
+            td = env.reset()
+            recorder._capture_frame()
+            with set_exploration_type(exploration):
+                env.rollout(
+                    10_000,
+                    actor,
+                    tensordict=td,
+                    auto_reset=False,
+                    callback=lambda *_, rec=recorder: rec._capture_frame(),
+                )
+            path = out_dir / f"episode_{episode}.mp4"
+            with imageio.get_writer(
+                path, fps=raw.config["simulation_frequency"], codec="libx264", macro_block_size=2
+            ) as writer:
+                for frame in recorder.frames:
+                    writer.append_data(frame)
+            paths.append(path)
+    finally:
+        env.close()
+    return paths
+
+
+def log_videos_to_wandb(run_dir: Path, videos: list[Path], metrics: Mapping[str, Any]) -> None:
+    """Adds the videos and the evaluation means to the run's offline wandb run (same run id)."""
+    import wandb
+
+    runs = sorted((run_dir / "wandb").glob("offline-run-*"))
+    run_id = runs[-1].name.rsplit("-", 1)[-1] if runs else None
+    run = wandb.init(dir=str(run_dir), mode="offline", id=run_id, resume="allow", reinit="finish_previous")
+    try:
+        run.log({f"eval/video_{j}": wandb.Video(str(path), format="mp4") for j, path in enumerate(videos)})
+        run.summary.update({f"eval/{name}": value["mean"] for name, value in metrics.items()})
+    finally:
+        run.finish()

@@ -1,0 +1,60 @@
+"""The intervals and tests of safedrive.stats, against values worked out by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from safedrive.stats import holm, mean_ci, ratio_ci, welch_p, wilson_ci
+
+Z = 1.959963984540054  # the 97.5% normal quantile
+
+
+def test_mean_ci_by_hand():
+    mean, low, high = mean_ci(torch.tensor([1.0, 2.0, 3.0]))
+    half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2) * s / sqrt(n), s = 1
+    assert (mean, low, high) == pytest.approx((2.0, 2.0 - half, 2.0 + half))
+    assert mean_ci([5.0]) == (5.0, 5.0, 5.0)
+    assert mean_ci(np.ones(4)) == (1.0, 1.0, 1.0)
+
+
+def test_wilson_by_hand():
+    # 0 of 10: the interval is [0, z^2 / (n + z^2)].
+    assert wilson_ci(0, 10) == pytest.approx((0.0, 0.0, Z**2 / (10 + Z**2)))
+    # 10 of 10 mirrors it.
+    assert wilson_ci(10, 10) == pytest.approx((1.0, 10 / (10 + Z**2), 1.0))
+    # 5 of 20: centre (p + z^2/2n) / (1 + z^2/n), half z sqrt(p(1-p)/n + z^2/4n^2) / (1 + z^2/n).
+    n, p = 20, 0.25
+    centre = (p + Z**2 / (2 * n)) / (1 + Z**2 / n)
+    half = Z * math.sqrt(p * (1 - p) / n + Z**2 / (4 * n * n)) / (1 + Z**2 / n)
+    assert wilson_ci(5, 20) == pytest.approx((0.25, centre - half, centre + half))
+
+
+def test_ratio_ci_by_hand():
+    num = np.array([1.0, 0.0, 1.0, 0.0])
+    den = np.array([2.0, 2.0, 4.0, 4.0])
+    ratio, low, high = ratio_ci(num, den)
+    assert ratio == pytest.approx(2 / 12)
+    residual = num - ratio * den  # [2/3, -1/3, 1/3, -2/3]
+    se = residual.std(ddof=1) / (2 * 3.0)  # sqrt(n) * mean(den)
+    half = 3.182446305284263 * se  # t(0.975, 3)
+    assert (low, high) == pytest.approx((max(0.0, ratio - half), ratio + half))
+    assert ratio_ci(np.zeros(5), np.ones(5)) == (0.0, 0.0, 0.0)
+
+
+def test_welch_and_holm_by_hand():
+    a, b = [1.0, 2.0, 3.0], [4.0, 5.0, 6.0, 7.0]
+    # t = (2 - 5.5) / sqrt(1/3 + (5/3)/4); Welch-Satterthwaite degrees of freedom.
+    va, vb = 1.0 / 3, (5.0 / 3) / 4
+    t = (2 - 5.5) / math.sqrt(va + vb)
+    df = (va + vb) ** 2 / (va**2 / 2 + vb**2 / 3)
+    from scipy import stats
+
+    assert welch_p(a, b) == pytest.approx(2 * stats.t.sf(abs(t), df))
+    assert welch_p([1.0, 1.0], [1.0, 1.0]) == 1.0
+    assert welch_p([1.0, 1.0], [2.0, 2.0]) == 0.0
+    assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
+    assert holm([0.5, 0.001]) == pytest.approx([0.5, 0.002])
