@@ -2,6 +2,7 @@
 # Every hyperparameter lives in a config group below; override any key on the command line,
 # e.g. `python -m safedrive.train variant=hard seed=1 ppo.total_frames=70000`.
 defaults:
+  - safedrive_schema         # the schema (safedrive/schema.py): unknown keys and wrong types are rejected
   - env: highway
   - backend: envpool
   - variant: baseline
@@ -17,12 +18,23 @@ device: auto
 torch_threads: 1
 # Show the progress bar (frames, frames/s, ETA).
 progress: true
+# Continue a killed run: resume=<run dir> picks up its checkpoint and its saved config. A run directory
+# that already holds a checkpoint of the same config (e.g. a re-launched sweep) resumes by itself.
+resume: null
+
+checkpoint:
+  # Write checkpoint.pt (atomically) once this many frames have been collected since the last one, and
+  # at the end. At one batch, a kill loses at most the batch in flight.
+  every_frames: ${ppo.frames_per_batch}
 
 hydra:
   run:
-    dir: outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${variant.name}_seed${seed}
+    # With resume=<run dir>, the run continues in that directory.
+    dir: ${safedrive.run_dir:${resume},outputs/runs/${now:%Y-%m-%d_%H-%M-%S}_${variant.name}_seed${seed}}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}_${variant.name}_seed${seed}
   job:
     chdir: false
+  # Hydra's record of each invocation; a resumed run keeps the first one and adds .hydra_resume/.
+  output_subdir: ${safedrive.output_subdir:${resume}}

@@ -1,14 +1,23 @@
-"""Config checks that run before any env is built, each failing with one line that names the key."""
+"""Config checks that run before any env is built, each failing with one line that names the key.
+
+Hydra and the schema (:mod:`safedrive.schema`) reject unknown keys and wrong types; :func:`validate`
+checks ranges and the combinations; :func:`check_command_line` runs both on every job of a sweep
+before the first job starts, and turns Hydra's and OmegaConf's multi-line errors into one line.
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import re
 from collections.abc import Sequence
+from functools import cache
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
+from safedrive import schema
 from safedrive.envpool_backend import envpool_kwargs
 from safedrive.envs import BACKENDS, DEVIATION_MODES
 from safedrive.errors import ConfigError
@@ -17,6 +26,12 @@ from transforms.reward_blend import COUNT_MODES
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
 GROUPS = ("env", "backend", "variant", "ppo", "model", "logger")
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
+
+schema.register()
+OmegaConf.register_new_resolver("safedrive.run_dir", lambda resume, default: resume or default, replace=True)
+OmegaConf.register_new_resolver(
+    "safedrive.output_subdir", lambda resume: ".hydra_resume" if resume else ".hydra", replace=True
+)
 
 
 def group_options(group: str, conf_dir: Path = CONF_DIR) -> list[str]:
@@ -37,6 +52,63 @@ def check_group_choices(overrides: Sequence[str], conf_dir: Path = CONF_DIR) -> 
                 raise ConfigError(f"{group}={choice!r} is not a known {group}; allowed: {', '.join(allowed)}")
 
 
+FLAGS_WITH_VALUE = {"-cp", "--config-path", "-cn", "--config-name", "-cd", "--config-dir", "-p", "--package"}
+INFO_FLAGS = {"-h", "--help", "--hydra-help", "-i", "--info", "-c", "--cfg", "-sc", "--shell-completion", "--version"}
+
+
+def command_line_overrides(argv: Sequence[str]) -> list[str]:
+    """The config overrides of a command line: flags, their values and ``hydra.*`` settings dropped."""
+    overrides, skip = [], False
+    for arg in argv:
+        if skip or arg in FLAGS_WITH_VALUE:
+            skip = not skip
+            continue
+        if not arg.startswith("-") and not re.match(r"[+~]*hydra[./]", arg):
+            overrides.append(arg)
+    return overrides
+
+
+def sweep_jobs(overrides: Sequence[str]) -> list[list[str]]:
+    """Each job's overrides, as Hydra's basic sweeper expands ``a=1,2 b=x,y``."""
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    return BasicSweeper.split_arguments(OverridesParser.create().parse_overrides(list(overrides)), None)[0]
+
+
+def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
+    """Composes and validates the config of every job the command line would run; returns the job count.
+
+    Raises :class:`ConfigError` (one line) on the first bad job, before any job starts.
+    """
+    if any(arg.split("=")[0] in INFO_FLAGS for arg in argv):
+        return 0
+    from hydra import compose, initialize_config_dir
+
+    from safedrive.checkpoint import check_resume
+
+    multirun = "-m" in argv or "--multirun" in argv
+    overrides = command_line_overrides(argv)
+    check_group_choices(overrides, conf_dir)
+    try:
+        jobs = sweep_jobs(overrides) if multirun else [overrides]
+        with initialize_config_dir(str(conf_dir), version_base="1.3"):
+            configs = [compose("config", overrides=job) for job in jobs]
+    except Exception as error:
+        raise ConfigError(one_line(error)) from None
+    for cfg in configs:
+        if cfg.resume is not None and multirun:
+            raise ConfigError(
+                f"resume={cfg.resume!r} continues one run; to continue a sweep, launch it again with the same "
+                "hydra.sweep.dir and each job resumes from its own checkpoint"
+            )
+        if cfg.resume is None:
+            validate(cfg)
+        else:
+            check_resume(Path(cfg.resume), [o for o in overrides if not o.startswith("resume=")])
+    return len(configs)
+
+
 def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
     if not ok:
         raise ConfigError(f"{key}={value!r} is not allowed; {key} must be {allowed}")
@@ -54,6 +126,7 @@ def validate(cfg: DictConfig) -> None:
     _require(isinstance(cfg.torch_threads, int) and cfg.torch_threads >= 1, "torch_threads", cfg.torch_threads, ">= 1")
 
     env = cfg.env
+    check_scenario(env.id, env.config, cfg.backend.name)
     _require(env.deviation in DEVIATION_MODES, "env.deviation", env.deviation, f"one of {list(DEVIATION_MODES)}")
     _require(
         _number(env.max_lateral_offset) and env.max_lateral_offset > 0,
@@ -73,6 +146,8 @@ def validate(cfg: DictConfig) -> None:
     ppo = cfg.ppo
     for key in ("total_frames", "frames_per_batch", "minibatch_size", "num_epochs"):
         _require(isinstance(ppo[key], int) and ppo[key] >= 1, f"ppo.{key}", ppo[key], "a positive integer")
+    every = cfg.checkpoint.every_frames
+    _require(isinstance(every, int) and every >= 1, "checkpoint.every_frames", every, "a positive integer")
     _require(
         ppo.frames_per_batch % ppo.minibatch_size == 0,
         "ppo.frames_per_batch",
@@ -124,3 +199,66 @@ def validate(cfg: DictConfig) -> None:
         )
         for name in ("collision_penalty", "deviation_penalty", "safe_bonus"):
             _require(_number(hard[name]) and hard[name] >= 0, f"{key}.{name}", hard[name], ">= 0")
+
+
+def _highway_scenarios() -> list[str]:
+    import gymnasium
+    import highway_env  # noqa: F401  (registers the scenarios)
+
+    return sorted(k for k, spec in gymnasium.registry.items() if str(spec.entry_point).startswith("highway_env"))
+
+
+@cache
+def _scenario_keys(env_id: str) -> frozenset[str]:
+    import gymnasium
+
+    module, name = str(gymnasium.spec(env_id).entry_point).split(":")
+    return frozenset(getattr(importlib.import_module(module), name).default_config())
+
+
+def check_scenario(env_id: str, env_config: Any, backend: str) -> None:
+    """A highway-env scenario that exists, and ``env.config`` keys that it reads (it ignores unknown ones)."""
+    if backend != "gym":
+        return  # envpool_kwargs checks its own scenarios and keys
+    scenarios = _highway_scenarios()
+    _require(env_id in scenarios, "env.id", env_id, f"a highway-env scenario: {', '.join(scenarios)}")
+    known = _scenario_keys(env_id)
+    for key in env_config:
+        _require(
+            key in known,
+            f"env.config.{key}",
+            env_config[key],
+            f"a key of {env_id}'s config: {', '.join(sorted(known))}",
+        )
+
+
+def one_line(error: BaseException) -> str:
+    """Hydra's and OmegaConf's multi-line composition errors as one line that names the key."""
+    causes = [error]
+    while causes[-1].__cause__ is not None or causes[-1].__context__ is not None:
+        causes.append(causes[-1].__cause__ or causes[-1].__context__)
+    for cause in causes:
+        full_key = getattr(cause, "full_key", None)
+        message = str(getattr(cause, "msg", "") or "").strip().splitlines()
+        if not full_key or not message:
+            continue
+        head = message[0]
+        if "not in struct" in head or ("Key '" in head and "not" in head):
+            return f"{full_key} is not a known key; allowed: {', '.join(_schema_keys(full_key)) or '(none)'}"
+        value = re.search(r"Value '(.*?)' of type '(\w+)' could not be converted to (\w+)", head)
+        if value:
+            return f"{full_key}={value.group(1)!r} is not allowed; {full_key} must be of type {value.group(3).lower()}"
+        return f"{full_key}: {head}"
+    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
+    return "; ".join(lines[:2])
+
+
+def _schema_keys(full_key: str) -> list[str]:
+    """The keys the schema allows next to ``full_key`` (``ppo.lrr`` -> the fields of PPOConfig)."""
+    node: Any = schema.Config
+    for part in full_key.split(".")[:-1]:
+        fields = {f.name: f.type for f in dataclasses.fields(node)} if dataclasses.is_dataclass(node) else {}
+        node = fields.get(part)
+        if isinstance(node, type(schema.Config | None)):  # X | None
+            node = next(arg for arg in node.__args__ if arg is not type(None))
+    return [f.name for f in dataclasses.fields(node)] if dataclasses.is_dataclass(node) else []

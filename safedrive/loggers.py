@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import struct
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -17,10 +18,13 @@ class RunLogger:
     def __init__(self, loggers: Mapping[str, Logger]) -> None:
         self.loggers = dict(loggers)
 
-    def log_scalars(self, metrics: Mapping[str, float], step: int) -> None:
-        for logger in self.loggers.values():
-            if isinstance(logger, WandbLogger):
-                logger.log_metrics(dict(metrics), step=step)
+    def log_scalars(self, metrics: Mapping[str, float], step: int, only: str | None = None) -> None:
+        """Logs one row at ``step`` (frames) to every logger, or to the ``only`` one."""
+        for name, logger in self.loggers.items():
+            if only is not None and name != only:
+                continue
+            if isinstance(logger, WandbLogger):  # wandb's own step is the frame count, across resumed segments
+                logger.log_metrics(dict(metrics), step=step, override_global_step=True)
             else:
                 for name, value in metrics.items():
                     logger.log_scalar(name, value, step=step)
@@ -32,8 +36,18 @@ class RunLogger:
             wandb_logger.experiment.finish()
 
 
+def wandb_run_id(run_dir: Path) -> str | None:
+    """The id of the offline wandb run already in ``run_dir`` (a resumed run continues it), if any."""
+    runs = sorted((run_dir / "wandb").glob("offline-run-*"))
+    return runs[0].name.rsplit("-", 1)[-1] if runs else None
+
+
 def make_logger(logger_cfg: Mapping[str, Any], run_dir: Path, run_name: str, config: dict[str, Any]) -> RunLogger:
-    """CSV under ``<run_dir>/csv/scalars/``, wandb offline under ``<run_dir>/wandb/``, as the config enables."""
+    """CSV under ``<run_dir>/csv/scalars/``, wandb offline under ``<run_dir>/wandb/``, as the config enables.
+
+    Both append: a resumed run adds its rows to the same CSV files, and a new offline wandb segment with
+    the same run id (``wandb sync`` uploads the segments into one run).
+    """
     loggers: dict[str, Logger] = {}
     if logger_cfg["csv"]:
         loggers["csv"] = CSVLogger(exp_name="csv", log_dir=str(run_dir))
@@ -45,6 +59,44 @@ def make_logger(logger_cfg: Mapping[str, Any], run_dir: Path, run_name: str, con
             project=logger_cfg["project"],
             config=config,
             reinit="finish_previous",
+            id=wandb_run_id(run_dir),
+            resume="allow",
             log_env_packages=False,
         )
     return RunLogger(loggers)
+
+
+def _records(data: bytes) -> Iterator[bytes]:
+    """The records of a ``.wandb`` file: a 7-byte header, then LevelDB-log blocks of 32 KiB."""
+    block, pos, partial = 32768, 7, b""
+    while pos + 7 <= len(data):
+        if block - pos % block < 7:  # a block's tail too short for a record header is padding
+            pos += block - pos % block
+            continue
+        _, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
+        chunk = data[pos + 7 : pos + 7 + length]
+        pos += 7 + length
+        if kind == 1:  # a whole record
+            yield chunk
+        elif kind in (2, 3):  # its first or a middle fragment
+            partial = chunk if kind == 2 else partial + chunk
+        elif kind == 4:  # its last fragment
+            yield partial + chunk
+
+
+def wandb_steps(run_dir: Path) -> list[int]:
+    """The history steps in the offline wandb segments of ``run_dir``, in file order (what ``wandb sync`` sends).
+
+    A kill can cut a segment short: wandb writes it from a buffer, so its last rows may be missing.
+    """
+    from wandb.proto import wandb_internal_pb2
+
+    steps = []
+    for path in sorted((run_dir / "wandb").glob("offline-run-*/*.wandb")):
+        for data in _records(path.read_bytes()):
+            record = wandb_internal_pb2.Record()
+            record.ParseFromString(data)
+            if record.WhichOneof("record_type") == "history":
+                items = {"/".join(item.nested_key) or item.key: item.value_json for item in record.history.item}
+                steps.append(int(items["_step"]))
+    return steps

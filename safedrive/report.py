@@ -11,9 +11,10 @@ Runs are grouped by variant (``variant.name`` in each run's ``config.yaml``); ea
   seeds. Default cut-off: the second half of each run's frames (``--stable-fraction 0.5``). The paper's
   "(episode>70)" is ``--stable-after-episodes 70``; with 64 envs the first batch alone holds about 150
   episodes, so that reading keeps almost every batch, the untrained first ones included.
-- The final table: each run's ``eval.json`` gives one value per seed; the cell is the mean over seeds with
-  a 95% t interval. Two variants differ significantly on a metric when Welch's two-sided t-test on the
-  per-seed values, Holm-Bonferroni corrected over the pairs of variants, gives p < 0.05.
+- The final tables, one per evaluation file (``eval.json``, ``eval_stochastic.json``): each run gives
+  one value per seed; the cell is the mean over seeds with a 95% t interval. Two variants differ
+  significantly on a metric when Welch's two-sided t-test on the per-seed values, Holm-Bonferroni
+  corrected over the pairs of variants, gives p < 0.05.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from safedrive.evaluate import METRICS
 from safedrive.stats import holm, mean_ci, welch_p
 
 ORDER = ["baseline", "soft", "hard", "lagrangian"]
+EVAL_FILES = ("eval.json", "eval_stochastic.json")
 CURVES = ("train/episode_return", "train/env_return", "train/episode_length", "train/collisions_per_episode")
 
 
@@ -60,7 +62,7 @@ class Run:
     variant: str
     seed: int
     scalars: dict[str, dict[int, float]]
-    evaluation: dict[str, Any] | None
+    evaluations: dict[str, dict[str, Any]]  # eval file name -> its contents
 
 
 def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
@@ -71,7 +73,7 @@ def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
     return scalars
 
 
-def load_runs(path: Path, eval_file: str) -> list[Run]:
+def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
     """The runs under ``path`` (or ``path`` itself) that have a config and CSV scalars."""
     if not path.is_dir():
         raise ConfigError(f"{path} is not a directory")
@@ -86,9 +88,10 @@ def load_runs(path: Path, eval_file: str) -> list[Run]:
         missing = [name for name in (*CURVES, "train/episodes") if name not in scalars]
         if missing:
             raise ConfigError(f"{run_dir}: its CSV logs lack {', '.join(missing)} (looked in {csv_dir})")
-        eval_path = run_dir / eval_file
-        evaluation = json.loads(eval_path.read_text()) if eval_path.is_file() else None
-        runs.append(Run(run_dir, str(cfg.variant.name), int(cfg.seed), scalars, evaluation))
+        evaluations = {
+            name: json.loads((run_dir / name).read_text()) for name in eval_files if (run_dir / name).is_file()
+        }
+        runs.append(Run(run_dir, str(cfg.variant.name), int(cfg.seed), scalars, evaluations))
     if not runs:
         raise ConfigError(f"no runs in {path}: looked for */config.yaml with CSV logs in */csv/scalars/")
     return runs
@@ -134,11 +137,11 @@ def stable_lengths(runs: Sequence[Run], cutoff: Cutoff) -> np.ndarray:
 
 
 def final_table(
-    groups: dict[str, list[Run]],
+    groups: dict[str, list[Run]], eval_file: str
 ) -> tuple[dict[str, dict[str, tuple[float, float, float, int]]], list[dict]]:
     """Per variant and metric: (mean over seeds, low, high, seeds); and the pairwise tests."""
     values = {
-        name: {metric: [run.evaluation["metrics"][metric]["mean"] for run in runs] for metric in METRICS}
+        name: {metric: [run.evaluations[eval_file]["metrics"][metric]["mean"] for run in runs] for metric in METRICS}
         for name, runs in groups.items()
     }
     cells = {name: {m: (*mean_ci(v), len(v)) for m, v in metrics.items()} for name, metrics in values.items()}
@@ -200,18 +203,32 @@ def figure_sections(groups: dict[str, list[Run]], out_dir: Path, smooth: int, cu
     return [*lines, "", "## Collisions per episode during training", "", "![collisions](fig5_collisions.png)", ""]
 
 
-def evaluation_section(runs: Sequence[Run], groups: dict[str, list[Run]], path: Path, eval_file: str) -> list[str]:
-    missing = [str(r.path) for r in runs if r.evaluation is None]
-    lines = ["## Final evaluation", ""]
-    if len(missing) == len(runs):
-        return [*lines, f"No run has {eval_file}: run `python -m safedrive.evaluate {path}` first."]
-    if missing:
-        raise ConfigError(f"{len(missing)} runs lack {eval_file}, e.g. {missing[0]}; evaluate them all first")
-    cells, tests = final_table(groups)
-    first = runs[0].evaluation
+def evaluation_sections(
+    runs: Sequence[Run], groups: dict[str, list[Run]], path: Path, files: Sequence[str]
+) -> list[str]:
+    lines = []
+    for eval_file in files:
+        missing = [str(r.path) for r in runs if eval_file not in r.evaluations]
+        if len(missing) < len(runs):
+            if missing:
+                raise ConfigError(f"{len(missing)} runs lack {eval_file}, e.g. {missing[0]}; evaluate them all first")
+            lines += evaluation_section(groups, eval_file)
+    if not lines:
+        lines = [
+            "## Final evaluation",
+            "",
+            f"No run has {' or '.join(files)}: run `python -m safedrive.evaluate {path}`.",
+        ]
+    return lines
+
+
+def evaluation_section(groups: dict[str, list[Run]], eval_file: str) -> list[str]:
+    cells, tests = final_table(groups, eval_file)
+    first = next(iter(groups.values()))[0].evaluations[eval_file]
     setup = f"{first['episodes']} episodes per run, {first['policy']} policy, {first['backend']} backend"
     return [
-        *lines,
+        f"## Final evaluation: {first['policy']} policy ({eval_file})",
+        "",
         f"{setup}, eval seed {first['eval_seed']}; mean over seeds with a 95% t interval.",
         "",
         markdown_table(cells),
@@ -219,19 +236,24 @@ def evaluation_section(runs: Sequence[Run], groups: dict[str, list[Run]], path: 
         "Welch's two-sided t-test on per-seed values, Holm-Bonferroni over the pairs of each metric:",
         "",
         markdown_tests(tests),
+        "",
     ]
 
 
-def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_file: str) -> str:
+def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_files: Sequence[str]) -> str:
     """Writes the figures and ``report.md`` to ``out_dir``; returns the markdown."""
-    runs = load_runs(path, eval_file)
+    runs = load_runs(path, eval_files)
     groups = {
         name: sorted((r for r in runs if r.variant == name), key=lambda r: r.seed) for name in variant_order(runs)
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     lines = [f"# Report: {path}", "", "| variant | seeds | runs |", "|---|---|---|"]
     lines += [f"| {plots.title(n)} | {', '.join(str(r.seed) for r in g)} | {len(g)} |" for n, g in groups.items()]
-    lines += ["", *figure_sections(groups, out_dir, smooth, cutoff), *evaluation_section(runs, groups, path, eval_file)]
+    lines += [
+        "",
+        *figure_sections(groups, out_dir, smooth, cutoff),
+        *evaluation_sections(runs, groups, path, eval_files),
+    ]
     text = "\n".join(lines) + "\n"
     (out_dir / "report.md").write_text(text)
     return text
@@ -246,7 +268,11 @@ def main(argv: Sequence[str] | None = None) -> None:
         "--stable-fraction", type=float, default=0.5, help="Figure 4: batches past this share of the frames (0.5)"
     )
     parser.add_argument("--stable-after-episodes", type=int, help="Figure 4: batches past this many episodes instead")
-    parser.add_argument("--eval-file", default="eval.json", help="eval.json or eval_stochastic.json")
+    parser.add_argument(
+        "--eval-file",
+        action="append",
+        help="an evaluation file to tabulate, repeatable (default: eval.json and eval_stochastic.json, where present)",
+    )
     args = parser.parse_args(argv)
     if args.smooth < 1:
         parser.error(f"--smooth={args.smooth} is not allowed; --smooth must be >= 1")
@@ -256,7 +282,9 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error(f"--stable-after-episodes={args.stable_after_episodes} is not allowed; it must be >= 0")
     cutoff = Cutoff(args.stable_fraction, args.stable_after_episodes)
     try:
-        text = build_report(args.path, args.out or args.path / "report", args.smooth, cutoff, args.eval_file)
+        text = build_report(
+            args.path, args.out or args.path / "report", args.smooth, cutoff, args.eval_file or EVAL_FILES
+        )
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -9,6 +9,7 @@ Reads top to bottom: config -> env -> models -> collector -> GAE + ClipPPOLoss -
 
 from __future__ import annotations
 
+import logging
 import random
 import sys
 import time
@@ -29,11 +30,23 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 from tqdm import tqdm
 
-from safedrive.config import ConfigError, check_group_choices, validate
+from safedrive.checkpoint import (
+    load_resume_state,
+    repair_logs,
+    resume_config,
+    save_checkpoint,
+    set_rng_state,
+)
+from safedrive.config import ConfigError, check_command_line, validate
 from safedrive.envs import make_env
+from safedrive.errors import NonFiniteError
 from safedrive.loggers import make_logger
 from safedrive.metrics import batch_metrics
 from safedrive.models import make_actor, make_critic
+from safedrive.resources import capped_threads, cpu_budget
+from safedrive.runs import CHECKPOINT
+
+log = logging.getLogger(__name__)
 
 LOSS_METRICS = {
     "loss_objective": "loss/objective",
@@ -58,12 +71,15 @@ def resolve_device(name: str) -> torch.device:
 
 
 def make_collector(
-    env_fn: Callable[[], EnvBase], policy: Any, cfg: DictConfig, device: torch.device
+    env_fn: Callable[[], EnvBase], policy: Any, cfg: DictConfig, device: torch.device, frames_done: int = 0
 ) -> Collector | MultiSyncCollector:
-    """The env (gym: one env; envpool: a batch of envs) in this process, or gym env processes in lockstep."""
+    """The env (gym: one env; envpool: a batch of envs) in this process, or gym env processes in lockstep.
+
+    A resumed run collects the frames left, from envs seeded with ``seed + frames_done``.
+    """
     common = dict(
         frames_per_batch=cfg.ppo.frames_per_batch,
-        total_frames=cfg.ppo.total_frames,
+        total_frames=cfg.ppo.total_frames - frames_done,
         policy_device=device,
         storing_device=device,
         env_device="cpu",
@@ -75,7 +91,7 @@ def make_collector(
         collector = MultiSyncCollector([env_fn] * workers, policy, cat_results="stack", **common)
     # The collector resets its envs when it is built; reseed, then reset again so that the
     # first batch already starts from seeded episodes.
-    collector.set_seed(cfg.seed)
+    collector.set_seed(cfg.seed + frames_done)
     collector.reset()
     return collector
 
@@ -102,6 +118,9 @@ def ppo_update(
         for batch in minibatches(flat, ppo_cfg.minibatch_size):
             losses = loss_module(batch)
             loss = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
+            if not torch.isfinite(loss):
+                parts = ", ".join(f"{LOSS_METRICS[k]}={float(losses[k]):.4g}" for k in LOSS_METRICS if k in losses)
+                raise NonFiniteError(f"the PPO loss is {float(loss)} ({parts})")
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(loss_module.parameters(), ppo_cfg.max_grad_norm)
@@ -110,38 +129,31 @@ def ppo_update(
                 if key in losses:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
             updates += 1
+    broken = [name for name, p in loss_module.named_parameters() if not torch.isfinite(p).all()]
+    if broken:
+        raise NonFiniteError(f"the parameters {', '.join(broken[:3])} became non-finite")
     means = {LOSS_METRICS[key]: float(total / updates) for key, total in totals.items()}
     means["optim/lr"] = optimizer.param_groups[0]["lr"]
     return means
 
 
-def save_checkpoint(path: Path, actor: Any, critic: Any, optimizer: Any, cfg: DictConfig, frames: int) -> None:
-    state = {
-        "policy": actor.state_dict(),
-        "critic": critic.state_dict(),
-        "optimizer": optimizer.state_dict(),
-        "config": OmegaConf.to_container(cfg, resolve=True),
-        "frames": frames,
-    }
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)
-
-
-def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
-    """Runs one training job and returns its per-iteration metrics."""
+def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[str, float]]:
+    """Runs one training job (or continues it from ``run_dir``'s checkpoint); returns its new metric rows."""
     validate(cfg)
     run_dir.mkdir(parents=True, exist_ok=True)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    state = load_resume_state(run_dir, config)
+    if state is not None and state["complete"]:
+        log.info("%s is already complete (%d frames)", run_dir, state["frames"])
+        return []
     OmegaConf.save(cfg, run_dir / "config.yaml", resolve=True)
     seed_everything(cfg.seed)
-    torch.set_num_threads(cfg.torch_threads)
+    torch_threads, backend_cfg = capped_threads(cfg.torch_threads, config["backend"], cpus or cpu_budget(None))
+    torch.set_num_threads(torch_threads)
     device = resolve_device(cfg.device)
 
     # Env: highway-env with the safety signals and the variant's transforms.
-    env_cfg = OmegaConf.to_container(cfg.env, resolve=True)
-    backend_cfg = OmegaConf.to_container(cfg.backend, resolve=True)
-    variant_cfg = OmegaConf.to_container(cfg.variant, resolve=True)
-    env_fn = partial(make_env, env_cfg, backend_cfg, variant_cfg)
+    env_fn = partial(make_env, config["env"], backend_cfg, config["variant"])
     probe = env_fn()
     obs_dim = probe.observation_spec["observation"].shape[-1]
     n_actions = probe.action_spec.space.n
@@ -151,8 +163,7 @@ def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
     actor = make_actor(obs_dim, n_actions, cfg.model.hidden_sizes, cfg.model.activation).to(device)
     critic = make_critic(obs_dim, cfg.model.hidden_sizes, cfg.model.activation).to(device)
 
-    # Collector, advantage, loss, optimiser.
-    collector = make_collector(env_fn, actor, cfg, device)
+    # Advantage, loss, optimiser.
     advantage = GAE(gamma=cfg.ppo.gamma, lmbda=cfg.ppo.gae_lambda, value_network=critic, average_gae=False)
     loss_module = ClipPPOLoss(
         actor_network=actor,
@@ -164,33 +175,65 @@ def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
         normalize_advantage=cfg.ppo.normalize_advantage,
     )
     optimizer = torch.optim.Adam(loss_module.parameters(), lr=cfg.ppo.lr)
+    modules = {"policy": actor, "critic": critic, "optimizer": optimizer}
 
-    # Loggers: CSV and offline wandb in the run directory.
+    # Resume: weights, optimiser and RNG states from the checkpoint.
+    frames = 0
+    if state is not None:
+        for name, module in modules.items():
+            module.load_state_dict(state[name])
+        set_rng_state(state["rng"])
+        frames = state["frames"]
+        log.info("resuming %s from %d frames", run_dir, frames)
+    log.info(
+        "threads: torch %d, env %s (a budget of %s CPUs per job)",
+        torch_threads,
+        backend_cfg.get("num_threads", 1),
+        cpus,
+    )
+
+    # Collector, then loggers (CSV and offline wandb in the run directory).
+    collector = make_collector(env_fn, actor, cfg, device, frames)
     run_name = f"{cfg.variant.name}_seed{cfg.seed}"
-    logger = make_logger(cfg.logger, run_dir, run_name, OmegaConf.to_container(cfg, resolve=True))
+    logger = make_logger(cfg.logger, run_dir, run_name, config)
+    rows: list[tuple[int, dict[str, float]]] = [] if state is None else list(state["history"])
+    if rows:
+        log.info("re-logged %d rows that the loggers lacked", repair_logs(run_dir, rows, logger))
 
     history: list[dict[str, float]] = []
-    frames = 0
-    batches = -(-cfg.ppo.total_frames // cfg.ppo.frames_per_batch)  # the collector completes the last batch
-    progress = tqdm(total=batches * cfg.ppo.frames_per_batch, unit="frames", desc=run_name, disable=not cfg.progress)
-    start = time.perf_counter()
+    pending: list[tuple[int, dict[str, float]]] = []
+    saved = frames
+    planned = -(-cfg.ppo.total_frames // cfg.ppo.frames_per_batch) * cfg.ppo.frames_per_batch  # whole batches
+    progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not cfg.progress)
+    start, start_frames = time.perf_counter(), frames
     try:
         for data in collector:
             frames += data.numel()
             metrics = batch_metrics(data)
-            metrics |= ppo_update(data, loss_module, advantage, optimizer, cfg.ppo)
+            try:
+                metrics |= ppo_update(data, loss_module, advantage, optimizer, cfg.ppo)
+            except NonFiniteError as error:
+                kept = f"the last good checkpoint ({saved} frames) is kept" if saved else "no checkpoint was written"
+                raise NonFiniteError(
+                    f"{error} in the update at {frames} frames; stopped, {kept} in {run_dir}"
+                ) from None
             collector.update_policy_weights_()
-            metrics["perf/fps"] = frames / (time.perf_counter() - start)
+            metrics["perf/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             metrics["frames"] = float(frames)
-            logger.log_scalars(metrics, step=frames)
             history.append(metrics)
+            pending.append((frames, metrics))
+            if frames - saved >= cfg.checkpoint.every_frames or frames >= planned:
+                rows += pending
+                save_checkpoint(run_dir / CHECKPOINT, modules, config, frames, history=rows, complete=frames >= planned)
+                for step, row in pending:  # only once the checkpoint covers them
+                    logger.log_scalars(row, step=step)
+                pending, saved = [], frames
             progress.update(data.numel())
             progress.set_postfix(
                 env_return=metrics.get("train/env_return", float("nan")),
                 length=metrics.get("train/episode_length", float("nan")),
                 refresh=False,
             )
-        save_checkpoint(run_dir / "checkpoint.pt", actor, critic, optimizer, cfg, frames)
     finally:
         progress.close()
         collector.shutdown()
@@ -200,16 +243,24 @@ def train(cfg: DictConfig, run_dir: Path) -> list[dict[str, float]]:
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    hydra_cfg = HydraConfig.get()
+    run_dir = Path(hydra_cfg.runtime.output_dir)  # with resume=<dir>, that directory
     try:
-        train(cfg, Path(HydraConfig.get().runtime.output_dir))
+        if cfg.resume is not None:
+            cfg = resume_config(cfg, run_dir)
+        train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
+    except NonFiniteError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(3)
 
 
 def cli() -> None:
+    """Checks every job's config (one line on the first bad one), then hands over to Hydra."""
     try:
-        check_group_choices(sys.argv[1:])
+        check_command_line(sys.argv[1:])
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -11,6 +11,7 @@ import numpy as np
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from safedrive.envs import make_env
+from safedrive.loggers import wandb_run_id
 
 GYM = {"name": "gym", "num_workers": 1}
 
@@ -71,9 +72,9 @@ def log_videos_to_wandb(run_dir: Path, videos: list[Path], metrics: Mapping[str,
     """Adds the videos and the evaluation means to the run's offline wandb run (same run id)."""
     import wandb
 
-    runs = sorted((run_dir / "wandb").glob("offline-run-*"))
-    run_id = runs[-1].name.rsplit("-", 1)[-1] if runs else None
-    run = wandb.init(dir=str(run_dir), mode="offline", id=run_id, resume="allow", reinit="finish_previous")
+    run = wandb.init(
+        dir=str(run_dir), mode="offline", id=wandb_run_id(run_dir), resume="allow", reinit="finish_previous"
+    )
     try:
         run.log({f"eval/video_{j}": wandb.Video(str(path), format="mp4") for j, path in enumerate(videos)})
         run.summary.update({f"eval/{name}": value["mean"] for name, value in metrics.items()})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import imageio.v2 as imageio
 import numpy as np
@@ -74,9 +75,10 @@ def test_a_video_decodes_to_moving_non_uniform_frames(evaluated_sweep, tmp_path)
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the scene moves
 
 
-def test_videos_are_logged_to_the_runs_offline_wandb_run(evaluated_sweep, monkeypatch):
+def test_videos_are_logged_to_the_runs_offline_wandb_run(evaluated_sweep, monkeypatch, tmp_path):
     sweep, _ = evaluated_sweep
-    run = sweep / "4_hard_seed1"
+    run = tmp_path / "4_hard_seed1"
+    shutil.copytree(sweep / run.name, run)
     before = sorted((run / "wandb").glob("offline-run-*"))
     monkeypatch.setenv("WANDB_SILENT", "true")
     import safedrive.video

@@ -24,7 +24,7 @@ FIGURES = {
 
 def test_report_writes_decodable_figures_and_the_final_table(evaluated_sweep, tmp_path, capsys):
     sweep, _ = evaluated_sweep
-    main([str(sweep), "--out", str(tmp_path / "report"), "--smooth", "1"])
+    main([str(sweep), "--out", str(tmp_path / "report"), "--smooth", "1", "--eval-file", "eval.json"])
     for name, size in FIGURES.items():
         image = imageio.imread(tmp_path / "report" / name)
         assert image.shape[:2] == size, name
@@ -51,7 +51,7 @@ def run(variant: str, seed: int, length: dict[int, float], episodes: dict[int, f
         "train/collisions_per_episode": length,
     }
     evaluation = {"metrics": {m: {"mean": env_return if m == "env_return" else 1.0} for m in METRICS}}
-    return Run(Path(f"{variant}{seed}"), variant, seed, scalars, evaluation)
+    return Run(Path(f"{variant}{seed}"), variant, seed, scalars, {"eval.json": evaluation})
 
 
 def test_curves_over_seeds_by_hand():
@@ -80,7 +80,7 @@ def test_final_table_and_tests_by_hand():
         "baseline": [run("baseline", s, {1: 1.0}, {1: 1}, r) for s, r in ((1, 1.0), (2, 2.0), (3, 3.0))],
         "hard": [run("hard", s, {1: 1.0}, {1: 1}, r) for s, r in ((1, 4.0), (2, 5.0), (3, 6.0), (4, 7.0))],
     }
-    cells, tests = final_table(groups)
+    cells, tests = final_table(groups, "eval.json")
     assert cells["baseline"]["env_return"][:1] == (2.0,) and cells["hard"]["env_return"][3] == 4
     [test] = [t for t in tests if t["metric"] == "env_return"]
     assert test["diff"] == -3.5 and test["p_holm"] == pytest.approx(test["p"])  # one pair: no correction

@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 from conftest import FAST, TINY_PPO, compose_cfg
 
+from safedrive.loggers import wandb_steps
 from safedrive.train import train
 
 
@@ -58,12 +59,13 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(sweep_dir):
         lengths = read_scalars(run / "csv" / "scalars" / "train" / "episode_length.csv")
         assert all(1 <= value <= 20 for _, value in lengths)
         offline = list((run / "wandb").glob("offline-run-*"))
-        assert len(offline) == 1 and any(offline[0].glob("*.wandb"))
+        assert len(offline) == 1 and wandb_steps(run) == [64, 128]  # wandb's step is the frame count
         wandb_ids.add(offline[0].name.rsplit("-", 1)[-1])
         config = (run / "config.yaml").read_text()
         assert "${" not in config and "name: envpool" in config
         ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
-        assert set(ckpt) == {"policy", "critic", "optimizer", "config", "frames"}
+        assert set(ckpt) == {"policy", "critic", "optimizer", "config", "frames", "rng", "history", "complete"}
+        assert [step for step, _ in ckpt["history"]] == [64, 128] and ckpt["complete"]
         assert ckpt["frames"] == 128 and ckpt["config"]["variant"]["name"] == run.name.split("_")[1]
     assert len(wandb_ids) == 6
 
