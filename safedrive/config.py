@@ -7,7 +7,6 @@ before the first job starts, and turns Hydra's and OmegaConf's multi-line errors
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
 import re
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from safedrive import schema
 from safedrive.envpool_backend import envpool_kwargs
 from safedrive.envs import BACKENDS, DEVIATION_MODES
 from safedrive.errors import ConfigError
+from safedrive.keys import check_keys, one_line
 from transforms.reward_blend import COUNT_MODES
 
 CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
@@ -92,10 +92,10 @@ def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
     check_group_choices(overrides, conf_dir)
     try:
         jobs = sweep_jobs(overrides) if multirun else [overrides]
-        with initialize_config_dir(str(conf_dir), version_base="1.3"):
-            configs = [compose("config", overrides=job) for job in jobs]
     except Exception as error:
         raise ConfigError(one_line(error)) from None
+    with initialize_config_dir(str(conf_dir), version_base="1.3"):
+        configs = [_compose(compose, job) for job in jobs]
     for cfg in configs:
         if cfg.resume is not None and multirun:
             raise ConfigError(
@@ -109,6 +109,22 @@ def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
     return len(configs)
 
 
+def _compose(compose: Any, overrides: list[str]) -> DictConfig:
+    try:
+        return compose("config", overrides=overrides)
+    except Exception as error:
+        message = one_line(error)
+    if not any(override.split("=")[0].lstrip("+~") in message for override in overrides):
+        # The error names no key: find the first override that fails.
+        for i in range(len(overrides)):
+            try:
+                compose("config", overrides=overrides[: i + 1])
+            except Exception:
+                message = f"{overrides[i]}: {message}"
+                break
+    raise ConfigError(message)
+
+
 def _require(ok: bool, key: str, value: Any, allowed: str) -> None:
     if not ok:
         raise ConfigError(f"{key}={value!r} is not allowed; {key} must be {allowed}")
@@ -120,6 +136,7 @@ def _number(value: Any) -> bool:
 
 def validate(cfg: DictConfig) -> None:
     """Checks the composed config; raises :class:`ConfigError` on the first bad value."""
+    check_keys(cfg)
     _require(bool(DEVICES.match(str(cfg.device))), "device", cfg.device, "auto, cpu, cuda or cuda:N")
     _require(isinstance(cfg.seed, int) and not isinstance(cfg.seed, bool), "seed", cfg.seed, "an integer")
 
@@ -230,35 +247,3 @@ def check_scenario(env_id: str, env_config: Any, backend: str) -> None:
             env_config[key],
             f"a key of {env_id}'s config: {', '.join(sorted(known))}",
         )
-
-
-def one_line(error: BaseException) -> str:
-    """Hydra's and OmegaConf's multi-line composition errors as one line that names the key."""
-    causes = [error]
-    while causes[-1].__cause__ is not None or causes[-1].__context__ is not None:
-        causes.append(causes[-1].__cause__ or causes[-1].__context__)
-    for cause in causes:
-        full_key = getattr(cause, "full_key", None)
-        message = str(getattr(cause, "msg", "") or "").strip().splitlines()
-        if not full_key or not message:
-            continue
-        head = message[0]
-        if "not in struct" in head or ("Key '" in head and "not" in head):
-            return f"{full_key} is not a known key; allowed: {', '.join(_schema_keys(full_key)) or '(none)'}"
-        value = re.search(r"Value '(.*?)' of type '(\w+)' could not be converted to (\w+)", head)
-        if value:
-            return f"{full_key}={value.group(1)!r} is not allowed; {full_key} must be of type {value.group(3).lower()}"
-        return f"{full_key}: {head}"
-    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
-    return "; ".join(lines[:2])
-
-
-def _schema_keys(full_key: str) -> list[str]:
-    """The keys the schema allows next to ``full_key`` (``ppo.lrr`` -> the fields of PPOConfig)."""
-    node: Any = schema.Config
-    for part in full_key.split(".")[:-1]:
-        fields = {f.name: f.type for f in dataclasses.fields(node)} if dataclasses.is_dataclass(node) else {}
-        node = fields.get(part)
-        if isinstance(node, type(schema.Config | None)):  # X | None
-            node = next(arg for arg in node.__args__ if arg is not type(None))
-    return [f.name for f in dataclasses.fields(node)] if dataclasses.is_dataclass(node) else []

@@ -61,6 +61,7 @@ def make_logger(logger_cfg: Mapping[str, Any], run_dir: Path, run_name: str, con
             reinit="finish_previous",
             id=wandb_run_id(run_dir),
             resume="allow",
+            mode="offline",  # explicit: never depends on WANDB_MODE or a stored API key
             log_env_packages=False,
         )
     return RunLogger(loggers)

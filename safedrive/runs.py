@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,12 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     """Reads a checkpoint with ``weights_only=True``: tensors and plain containers only."""
     if not path.is_file():
         raise ConfigError(f"no checkpoint at {path}")
-    state = torch.load(path, weights_only=True, map_location="cpu")
+    try:
+        state = torch.load(path, weights_only=True, map_location="cpu")
+    except pickle.UnpicklingError:
+        raise ConfigError(f"{path} holds objects other than tensors and plain containers; not loading it") from None
+    except (EOFError, RuntimeError) as error:
+        raise ConfigError(f"{path} is not a readable checkpoint: {str(error).splitlines()[0]}") from None
     missing = [key for key in ("policy", "config", "frames") if key not in state]
     if missing:
         raise ConfigError(f"{path} is not a safedrive checkpoint: it lacks {', '.join(missing)}")

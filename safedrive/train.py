@@ -102,6 +102,31 @@ def minibatches(data: TensorDictBase, size: int) -> Iterator[TensorDictBase]:
         yield data[index]
 
 
+def loss_parts(losses: TensorDictBase) -> str:
+    return ", ".join(f"{LOSS_METRICS[k]}={float(losses[k].detach()):.4g}" for k in LOSS_METRICS if k in losses)
+
+
+def compute_losses(loss_module: ClipPPOLoss, batch: TensorDictBase) -> TensorDictBase:
+    """The PPO losses; a policy whose outputs overflowed (torch refuses to sample it) is a non-finite error."""
+    try:
+        return loss_module(batch)
+    except (RuntimeError, ValueError) as error:
+        if "inf" not in str(error) and "nan" not in str(error):
+            raise
+        raise NonFiniteError(f"the policy's outputs are not finite ({str(error).splitlines()[0]})") from None
+
+
+def check_finite(loss_module: ClipPPOLoss, sample: TensorDictBase) -> None:
+    """After an update: finite parameters, and a finite loss on a sample (weights can be finite, outputs not)."""
+    broken = [name for name, p in loss_module.named_parameters() if not torch.isfinite(p).all()]
+    if broken:
+        raise NonFiniteError(f"the parameters {', '.join(broken[:3])} became non-finite")
+    with torch.no_grad():
+        losses = compute_losses(loss_module, sample)
+    if not all(torch.isfinite(losses[key]).all() for key in ("loss_objective", "loss_critic")):
+        raise NonFiniteError(f"after the update the PPO loss is not finite ({loss_parts(losses)})")
+
+
 def ppo_update(
     data: TensorDictBase,
     loss_module: ClipPPOLoss,
@@ -116,11 +141,10 @@ def ppo_update(
         with torch.no_grad():
             flat = advantage(data).reshape(-1)
         for batch in minibatches(flat, ppo_cfg.minibatch_size):
-            losses = loss_module(batch)
+            losses = compute_losses(loss_module, batch)
             loss = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
             if not torch.isfinite(loss):
-                parts = ", ".join(f"{LOSS_METRICS[k]}={float(losses[k]):.4g}" for k in LOSS_METRICS if k in losses)
-                raise NonFiniteError(f"the PPO loss is {float(loss)} ({parts})")
+                raise NonFiniteError(f"the PPO loss is {float(loss.detach())} ({loss_parts(losses)})")
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(loss_module.parameters(), ppo_cfg.max_grad_norm)
@@ -129,9 +153,7 @@ def ppo_update(
                 if key in losses:
                     totals[key] = totals.get(key, 0.0) + losses[key].detach()
             updates += 1
-    broken = [name for name, p in loss_module.named_parameters() if not torch.isfinite(p).all()]
-    if broken:
-        raise NonFiniteError(f"the parameters {', '.join(broken[:3])} became non-finite")
+    check_finite(loss_module, flat[: ppo_cfg.minibatch_size])
     means = {LOSS_METRICS[key]: float(total / updates) for key, total in totals.items()}
     means["optim/lr"] = optimizer.param_groups[0]["lr"]
     return means

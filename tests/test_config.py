@@ -9,7 +9,7 @@ import pytest
 from conftest import compose_cfg
 
 import safedrive.train
-from safedrive.config import ConfigError, check_group_choices, validate
+from safedrive.config import ConfigError, check_command_line, check_group_choices, validate
 
 BAD_VALUES = [
     (["variant=soft", "variant.reward_blend.alpha=1.0"], "variant.reward_blend.alpha", "[0, 1)"),
@@ -97,3 +97,54 @@ def test_cli_prints_one_line_and_exits_2(args, message, tmp_path):
     assert result.returncode == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(message)
+
+
+SCHEMA_RULES = [
+    (["+foo=1"], "foo is not a known key; allowed: env, backend"),
+    (["ppo.lrr=1"], "ppo.lrr is not a known key; allowed: total_frames"),
+    (["+ppo.lrr=1"], "ppo.lrr is not a known key; allowed: total_frames"),
+    (["+env.deviaton=road"], "env.deviaton is not a known key; allowed: id, deviation"),
+    (["model.width=3"], "model.width is not a known key; allowed: hidden_sizes, activation"),
+    (["logger.tensorboard=true"], "logger.tensorboard is not a known key; allowed: csv, wandb, project"),
+    (["+checkpoint.keep=3"], "checkpoint.keep is not a known key; allowed: every_frames"),
+    (["variant=soft", "+variant.reward_blend.beta=1"], "variant.reward_blend.beta is not a known key; allowed: alpha"),
+    (["variant=hard", "+variant.safety_terminate.c_max=1"], "variant.safety_terminate.c_max is not a known key"),
+    (["backend=gym", "backend.num_envs=4"], "backend.num_envs is not a known key; allowed: name, num_workers"),
+    (["+backend.num_workers=2"], "backend.num_workers is not a known key; allowed: name, num_envs, num_threads"),
+    (["env.config.lanes=3"], "env.config.lanes is not a known key"),
+    (["backend=gym", "+env.config.lanes=3"], "env.config.lanes=3 is not allowed; env.config.lanes must be a key of"),
+    (["backend=gym", "env.id=highway-v9"], "env.id='highway-v9' is not allowed; env.id must be a highway-env scenario"),
+    (["ppo.lr=fast"], "ppo.lr='fast' is not allowed; ppo.lr must be of type float"),
+    (["ppo.total_frames=1.5"], "ppo.total_frames='1.5' is not allowed; ppo.total_frames must be of type integer"),
+    (["seed=x"], "seed='x' is not allowed; seed must be of type integer"),
+    (["logger.wandb=maybe"], "logger.wandb='maybe' is not allowed; logger.wandb must be of type bool"),
+    (["model.hidden_sizes=[a]"], "model.hidden_sizes[0]='a' is not allowed"),
+    (["checkpoint.every_frames=0"], "checkpoint.every_frames=0 is not allowed; checkpoint.every_frames must be a posi"),
+    (["ppo.total_frames=-5"], "ppo.total_frames=-5 is not allowed"),
+    (["variant=soft,hard"], "variant=soft,hard gives several values: add -m"),
+    (["-m", "variant=soft,hard", "ppo.gamma=0.9,0"], "ppo.gamma=0.0 is not allowed; ppo.gamma must be in (0, 1]"),
+    (["-m", "seed=1,x"], "seed='x' is not allowed"),
+    (["resume=/nonexistent/run"], "resume='/nonexistent/run': no checkpoint.pt in /nonexistent/run"),
+    (["-m", "resume=/some/run"], "resume='/some/run' continues one run"),
+]
+
+
+@pytest.mark.parametrize("argv, message", SCHEMA_RULES, ids=[" ".join(a) for a, _ in SCHEMA_RULES])
+def test_each_schema_rule_rejects_its_bad_value_before_any_job(argv, message):
+    with pytest.raises(ConfigError) as info:
+        check_command_line(argv)
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(message), text
+
+
+def test_a_whole_sweep_is_checked_and_counted():
+    assert check_command_line(["-m", "variant=baseline,soft,hard", "seed=1,2,3,4,5", "hydra/launcher=joblib"]) == 15
+    assert check_command_line(["--cfg", "job", "+nonsense=1"]) == 0  # Hydra's own flags are left to Hydra
+
+
+def test_resume_refuses_overrides_that_change_results(tmp_path):
+    (tmp_path / "checkpoint.pt").write_bytes(b"")
+    (tmp_path / "config.yaml").write_text("seed: 1\n")
+    with pytest.raises(ConfigError, match=r"drop ppo.lr=1 \(allowed with resume: progress, device, torch_threads\)"):
+        check_command_line([f"resume={tmp_path}", "ppo.lr=1"])
+    assert check_command_line([f"resume={tmp_path}", "progress=false"]) == 1

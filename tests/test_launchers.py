@@ -1,0 +1,107 @@
+"""Sweeps on Hydra's launchers: joblib and submitit_local for real, Slurm's settings composed (no cluster here)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from safedrive.resources import capped_threads, cpu_budget
+from safedrive.runs import load_checkpoint
+
+TINY = [
+    "variant=baseline,hard",
+    "backend.num_envs=4",
+    "env.config.duration=20",
+    "ppo.total_frames=128",
+    "ppo.frames_per_batch=64",
+    "ppo.minibatch_size=32",
+    "ppo.num_epochs=2",
+    "progress=false",
+    "logger=csv",
+]
+CPUS = len(os.sched_getaffinity(0))
+
+
+def sweep(tmp_path: Path, *launcher: str) -> Path:
+    out = tmp_path / "sweep"
+    command = [sys.executable, "-m", "safedrive.train", "-m", *launcher, *TINY, f"hydra.sweep.dir={out}"]
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    return out
+
+
+def assert_two_runs(out: Path, budget: int) -> None:
+    runs = sorted(p for p in out.iterdir() if p.is_dir() and not p.name.startswith("."))
+    assert [p.name for p in runs] == ["0_baseline_seed42", "1_hard_seed42"]
+    for run in runs:
+        state = load_checkpoint(run / "checkpoint.pt")
+        assert state["frames"] == 128 and state["complete"]
+        assert state["config"]["variant"]["name"] == run.name.split("_")[1]
+        assert (run / "csv" / "scalars" / "frames.csv").read_text().split() == ["64,64.0", "128,128.0"]
+        threads = min(2, budget)  # envpool's 2 threads, capped at the job's CPUs
+        assert f"threads: torch 1, env {threads} (a budget of {budget} CPUs per job)" in (run / "train.log").read_text()
+
+
+def test_joblib_runs_the_jobs_in_parallel_processes(tmp_path):
+    out = sweep(tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
+    assert_two_runs(out, budget=max(1, CPUS // 2))
+
+
+def test_submitit_local_runs_the_same_code_path(tmp_path):
+    out = sweep(
+        tmp_path, "hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1", "hydra.launcher.timeout_min=10"
+    )
+    assert_two_runs(out, budget=1)
+    assert any((out / ".submitit").rglob("*_result.pkl"))  # submitit's own record of each finished job
+
+
+def test_the_slurm_launcher_composes_with_its_settings(tmp_path):
+    """No Slurm cluster here: this checks the launcher config that submitit would hand to sbatch."""
+    command = [sys.executable, "-m", "safedrive.train", "hydra/launcher=slurm", "hydra.launcher.partition=cpu"]
+    result = subprocess.run([*command, "--cfg", "hydra"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr[-2000:]
+    launcher = yaml.safe_load(result.stdout)["hydra"]["launcher"]
+    assert launcher["_target_"].endswith("submitit_launcher.SlurmLauncher")
+    assert (launcher["partition"], launcher["cpus_per_task"], launcher["timeout_min"]) == ("cpu", 2, 30)
+    assert launcher["max_num_timeout"] == 3 and launcher["mem_gb"] == 8
+
+
+@pytest.mark.parametrize(
+    "launcher, cpus, budget",
+    [
+        (None, 16, 16),
+        ({"_target_": "hydra._internal.core_plugins.basic_launcher.BasicLauncher"}, 16, 16),
+        ({"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher", "n_jobs": 4}, 16, 4),
+        ({"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher", "n_jobs": -1}, 16, 1),
+        ({"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher", "n_jobs": -2}, 16, 1),
+        ({"_target_": "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher", "n_jobs": 32}, 16, 1),
+        (
+            {"_target_": "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher", "cpus_per_task": 3},
+            16,
+            3,
+        ),
+        (
+            {
+                "_target_": "hydra_plugins.hydra_submitit_launcher.submitit_launcher.LocalLauncher",
+                "cpus_per_task": None,
+            },
+            16,
+            1,
+        ),
+    ],
+)
+def test_cpu_budget_by_hand(launcher, cpus, budget):
+    assert cpu_budget(launcher, cpus) == budget
+
+
+def test_thread_caps():
+    assert capped_threads(1, {"name": "envpool", "num_envs": 64, "num_threads": 2}, 1) == (
+        1,
+        {"name": "envpool", "num_envs": 64, "num_threads": 1},
+    )
+    assert capped_threads(4, {"name": "gym", "num_workers": 2}, 2) == (2, {"name": "gym", "num_workers": 2})

@@ -1,0 +1,178 @@
+"""Kill -9 a real run after a checkpoint, resume it, and check frames, checkpoint and logs."""
+
+from __future__ import annotations
+
+import csv
+import os
+import random
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from omegaconf import OmegaConf
+
+from safedrive.checkpoint import repair_logs, rng_state, set_rng_state, truncate_csv
+from safedrive.errors import ConfigError
+from safedrive.loggers import RunLogger, wandb_steps
+from safedrive.runs import load_checkpoint
+from safedrive.train import train
+
+BATCH = 64
+TOTAL = 1280  # 20 batches of 64 frames, 4 envpool envs
+RUN = [
+    "backend.num_envs=4",
+    "env.config.duration=20",
+    f"ppo.total_frames={TOTAL}",
+    f"ppo.frames_per_batch={BATCH}",
+    "ppo.minibatch_size=32",
+    "ppo.num_epochs=4",
+    "progress=false",
+]
+ENV = {**os.environ, "WANDB_SILENT": "true"}
+
+
+def train_command(*args: str) -> list[str]:
+    return [sys.executable, "-m", "safedrive.train", *args]
+
+
+def frames_in(path: Path) -> int:
+    try:
+        return load_checkpoint(path)["frames"]
+    except (ConfigError, FileNotFoundError):
+        return 0
+
+
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory) -> tuple[Path, Path, int]:
+    """A run killed with SIGKILL once its checkpoint holds at least 2 batches; and a copy made right then."""
+    root = tmp_path_factory.mktemp("killed")
+    run = root / "run"
+    process = subprocess.Popen(train_command(*RUN, f"hydra.run.dir={run}"), cwd=root, env=ENV)
+    deadline = time.monotonic() + 300
+    while frames_in(run / "checkpoint.pt") < 2 * BATCH:
+        assert process.poll() is None and time.monotonic() < deadline, "the run ended before it could be killed"
+        time.sleep(0.05)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    kept = frames_in(run / "checkpoint.pt")
+    assert 2 * BATCH <= kept < TOTAL
+    shutil.copytree(run, root / "snapshot")
+    return run, root / "snapshot", kept
+
+
+def steps_of(path: Path) -> list[int]:
+    with path.open() as handle:
+        return [int(row[0]) for row in csv.reader(handle)]
+
+
+def test_a_killed_run_resumes_to_the_same_total_with_whole_logs(killed):
+    run, _, kept = killed
+    result = subprocess.run(train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert f"resuming {run} from {kept} frames" in (run / "train.log").read_text()
+    state = load_checkpoint(run / "checkpoint.pt")
+    assert state["frames"] == TOTAL and state["complete"]
+    assert {"policy", "critic", "optimizer", "config", "frames", "rng", "history"} <= set(state)
+    assert set(state["rng"]) >= {"torch", "numpy", "python"}
+    expected = list(range(BATCH, TOTAL + 1, BATCH))  # every batch once: increasing, no gap, no duplicate
+    assert [step for step, _ in state["history"]] == expected
+    for path in (run / "csv" / "scalars").rglob("*.csv"):
+        assert steps_of(path) == expected, path
+    assert wandb_steps(run) == expected  # the killed segment and the resumed one, as wandb sync sends them
+    segments = sorted((run / "wandb").glob("offline-run-*"))
+    assert len(segments) == 2 and len({s.name.rsplit("-", 1)[-1] for s in segments}) == 1  # one run id
+    again = subprocess.run(train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True)
+    assert again.returncode == 0 and "already complete (1280 frames)" in (run / "train.log").read_text()
+    assert steps_of(run / "csv" / "scalars" / "frames.csv") == expected
+
+
+def resume_in_process(run: Path) -> dict:
+    """Automatic resume: training into a directory that holds a checkpoint of the same config."""
+    train(OmegaConf.load(run / "config.yaml"), run)
+    return load_checkpoint(run / "checkpoint.pt")
+
+
+def test_resuming_is_deterministic_and_the_part_before_the_kill_matches_an_unbroken_run(killed, tmp_path):
+    _, snapshot, kept = killed
+    copies = [shutil.copytree(snapshot, tmp_path / name) for name in ("a", "b")]
+    first, second = (resume_in_process(copy) for copy in copies)
+    for name, tensor in first["policy"].items():
+        torch.testing.assert_close(tensor, second["policy"][name], rtol=0, atol=0)
+    assert without_clock(first["history"]) == without_clock(second["history"])
+    cfg = OmegaConf.load(snapshot / "config.yaml")
+    unbroken = list(enumerate(train(cfg, tmp_path / "unbroken")))
+    before_kill = [(step, row) for step, row in first["history"] if step <= kept]
+    assert len(before_kill) == kept // BATCH
+    assert [row for _, row in without_clock(before_kill)] == [
+        row for _, row in without_clock(unbroken[: len(before_kill)])
+    ]
+    # After the kill the envs start new episodes (their simulator state is not saved): the runs part ways.
+    after = [row["train/reward"] for step, row in first["history"] if step > kept]
+    assert after != [row["train/reward"] for _, row in unbroken[len(before_kill) :]]
+
+
+def without_clock(rows):
+    """The rows without ``perf/fps``, the one wall-clock metric."""
+    return [(step, {k: v for k, v in row.items() if k != "perf/fps"}) for step, row in rows]
+
+
+def test_a_checkpoint_of_another_config_is_not_resumed(killed, tmp_path):
+    _, snapshot, _ = killed
+    run = shutil.copytree(snapshot, tmp_path / "run")
+    cfg = OmegaConf.load(run / "config.yaml")
+    cfg.ppo.lr = 1e-3
+    with pytest.raises(ConfigError, match=r"holds a checkpoint of another config \(ppo.lr: 0.0003 there, 0.001 here\)"):
+        train(cfg, run)
+
+
+def test_a_run_killed_before_its_first_checkpoint_cannot_be_resumed_and_starts_again(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    result = subprocess.run(train_command(f"resume={run}"), cwd=tmp_path, env=ENV, capture_output=True, text=True)
+    assert result.returncode == 2
+    assert result.stderr.strip() == f"error: resume='{run}': no checkpoint.pt in {run}"
+
+
+def test_a_pickled_object_in_a_checkpoint_is_refused(tmp_path):
+    torch.save({"policy": {}, "config": {}, "frames": 0, "evil": Path("x")}, tmp_path / "checkpoint.pt")
+    with pytest.raises(ConfigError, match="holds objects other than tensors and plain containers"):
+        load_checkpoint(tmp_path / "checkpoint.pt")
+
+
+def test_rng_states_round_trip():
+    state = rng_state()
+    draws = (torch.rand(3), np.random.rand(3), random.random())
+    set_rng_state(state)
+    again = (torch.rand(3), np.random.rand(3), random.random())
+    assert torch.equal(draws[0], again[0]) and np.array_equal(draws[1], again[1]) and draws[2] == again[2]
+
+
+class RecordingLogger:
+    def __init__(self) -> None:
+        self.rows: list[tuple[int, str | None]] = []
+
+    def log_scalars(self, metrics, step, only=None):
+        self.rows.append((step, only))
+
+
+def test_log_repair_by_hand(tmp_path):
+    csv_dir = tmp_path / "csv" / "scalars"
+    (csv_dir / "train").mkdir(parents=True)
+    (csv_dir / "frames.csv").write_text("64,64.0\n128,128.0\n")
+    (csv_dir / "train" / "reward.csv").write_text("64,0.5\n128,0.6\n192,0.7\n")  # a row cut by the kill
+    truncate_csv(csv_dir, after=128)
+    assert steps_of(csv_dir / "train" / "reward.csv") == [64, 128]
+    (csv_dir / "train" / "reward.csv").write_text("64,0.5\n128,0.6\n192,0.7\n")
+    logger = RecordingLogger()
+    logger.loggers = {"csv": None, "wandb": None}
+    history = [(64, {}), (128, {}), (192, {}), (256, {})]
+    assert repair_logs(tmp_path, history, logger) == 2 + 4  # CSV lacks 192 and 256; wandb holds nothing
+    assert steps_of(csv_dir / "train" / "reward.csv") == [64, 128]  # the partial 192 row is gone
+    assert logger.rows == [(64, "wandb"), (128, "wandb"), (192, "csv"), (192, "wandb"), (256, "csv"), (256, "wandb")]
+    assert isinstance(RunLogger({}), RunLogger)
