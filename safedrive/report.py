@@ -179,6 +179,27 @@ def markdown_tests(tests: Sequence[dict]) -> str:
     return "\n".join(lines)
 
 
+def training_table(groups: dict[str, list[Run]], last: int) -> list[str]:
+    """Each seed's mean over its last ``last`` batches, then the mean over seeds with a 95% t interval."""
+    names = list(groups)
+    lines = [
+        f"## End of training: the last {last} batches",
+        "",
+        f"Each seed's mean over its last {last} batches; mean over seeds with a 95% t interval.",
+        "",
+        "| metric | " + " | ".join(plots.title(n) for n in names) + " |",
+        "|" + "---|" * (len(names) + 1),
+    ]
+    for metric in CURVES:
+        cells = []
+        for name in names:
+            per_seed = [np.mean([v for _, v in sorted(r.scalars[metric].items())][-last:]) for r in groups[name]]
+            mean, low, high = mean_ci(per_seed)
+            cells.append(f"{mean:.3g} [{low:.3g}, {high:.3g}]")
+        lines.append(f"| `{metric}` | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
 def figure_sections(groups: dict[str, list[Run]], out_dir: Path, smooth: int, cutoff: Cutoff) -> list[str]:
     order = list(groups)
     lines = [f"Curves: trailing mean over {smooth} batches per seed, then the mean over seeds with a 95% t band.", ""]
@@ -251,6 +272,7 @@ def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_fi
     lines += [f"| {plots.title(n)} | {', '.join(str(r.seed) for r in g)} | {len(g)} |" for n, g in groups.items()]
     lines += [
         "",
+        *training_table(groups, last=5),
         *figure_sections(groups, out_dir, smooth, cutoff),
         *evaluation_sections(runs, groups, path, eval_files),
     ]

@@ -11,7 +11,7 @@ import pytest
 
 from safedrive.evaluate import METRICS
 from safedrive.plots import band
-from safedrive.report import Cutoff, Run, curve_matrix, final_table, main, stable_lengths, trailing_mean
+from safedrive.report import Cutoff, Run, curve_matrix, final_table, main, stable_lengths, trailing_mean, training_table
 
 FIGURES = {
     "fig1_baseline.png": (400, 1100),
@@ -35,8 +35,10 @@ def test_report_writes_decodable_figures_and_the_final_table(evaluated_sweep, tm
     assert "| PPO-Baseline | 1, 2 | 2 |" in text
     for name in FIGURES:
         assert f"({name})" in text
-    table = [line for line in text.splitlines() if line.startswith("| ") and "[" in line]
+    table = [line for line in text.splitlines() if line.startswith("| ") and "[" in line and "`" not in line]
     assert len(table) == len(METRICS)  # one row per metric, three variant columns
+    training = [line for line in text.splitlines() if line.startswith("| `train/")]
+    assert len(training) == 4 and all(line.count("[") == 3 for line in training)
     assert all(line.count("[") == 3 for line in table)
     tests = [line for line in text.splitlines() if " - PPO-" in line]
     assert len(tests) == 3 * len(METRICS)
@@ -105,3 +107,12 @@ def test_bad_input_is_one_line(evaluated_sweep, tmp_path, capsys):
         main([str(partial)])
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "1 runs lack eval.json" in err and "1_baseline_seed2" in err
+
+
+def test_end_of_training_table_by_hand():
+    a = run("soft", 1, {10: 1.0, 20: 3.0, 30: 5.0}, {10: 1, 20: 1, 30: 1}, 0.0)
+    b = run("soft", 2, {10: 2.0, 20: 4.0, 30: 8.0}, {10: 1, 20: 1, 30: 1}, 0.0)
+    lines = training_table({"soft": [a, b]}, last=2)
+    row = next(line for line in lines if line.startswith("| `train/episode_length`"))
+    half = 12.706204736174707 * np.std([4.0, 6.0], ddof=1) / np.sqrt(2)  # seeds' last-2 means: 4 and 6
+    assert row == f"| `train/episode_length` | 5 [{5 - half:.3g}, {5 + half:.3g}] |"
