@@ -1,8 +1,9 @@
-"""Sweeps on Hydra's launchers: joblib and submitit_local for real, Slurm's settings composed (no cluster here)."""
+"""Sweeps on Hydra's launchers: joblib and submitit_local for real; Slurm through stand-ins for its commands."""
 
 from __future__ import annotations
 
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -25,12 +26,13 @@ TINY = [
     "logger=csv",
 ]
 CPUS = len(os.sched_getaffinity(0))
+FAKE_SLURM = Path(__file__).resolve().parent / "fake_slurm"
 
 
-def sweep(tmp_path: Path, *launcher: str) -> Path:
+def sweep(tmp_path: Path, *launcher: str, env: dict | None = None) -> Path:
     out = tmp_path / "sweep"
     command = [sys.executable, "-m", "safedrive.train", "-m", *launcher, *TINY, f"hydra.sweep.dir={out}"]
-    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600, env=env)
     assert result.returncode == 0, result.stderr[-3000:]
     return out
 
@@ -60,15 +62,27 @@ def test_submitit_local_runs_the_same_code_path(tmp_path):
     assert any((out / ".submitit").rglob("*_result.pkl"))  # submitit's own record of each finished job
 
 
-def test_the_slurm_launcher_composes_with_its_settings(tmp_path):
-    """No Slurm cluster here: this checks the launcher config that submitit would hand to sbatch."""
-    command = [sys.executable, "-m", "safedrive.train", "hydra/launcher=slurm", "hydra.launcher.partition=cpu"]
+def test_the_slurm_launcher_submits_an_array_with_its_settings(tmp_path):
+    """Slurm cannot run here: ``tests/fake_slurm`` stands in for sbatch, srun, sacct and scancel, and runs each
+    array task at once on this machine. Everything above them is real: Hydra's submitit launcher, submitit's
+    sbatch script and job pickles, and the jobs themselves."""
+    state = tmp_path / "slurm_state"
+    state.mkdir()
+    env = {**os.environ, "FAKE_SLURM_DIR": str(state), "PATH": f"{FAKE_SLURM}{os.pathsep}{os.environ['PATH']}"}
+    out = sweep(tmp_path, "hydra/launcher=slurm", "hydra.launcher.partition=test", env=env)
+    assert_two_runs(out, budget=2)  # cpus_per_task
+    [script] = state.glob("submitted_*.sh")
+    flags = set(re.findall(r"^#SBATCH (\S+)$", script.read_text(), re.MULTILINE))
+    assert {"--partition=test", "--cpus-per-task=2", "--time=30", "--mem=8GB", "--array=0-1%2"} <= flags
+
+
+def test_the_slurm_settings_compose(tmp_path):
+    command = [sys.executable, "-m", "safedrive.train", "hydra/launcher=slurm", "hydra.launcher.account=lab"]
     result = subprocess.run([*command, "--cfg", "hydra"], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     launcher = yaml.safe_load(result.stdout)["hydra"]["launcher"]
     assert launcher["_target_"].endswith("submitit_launcher.SlurmLauncher")
-    assert (launcher["partition"], launcher["cpus_per_task"], launcher["timeout_min"]) == ("cpu", 2, 30)
-    assert launcher["max_num_timeout"] == 3 and launcher["mem_gb"] == 8
+    assert (launcher["account"], launcher["partition"], launcher["max_num_timeout"]) == ("lab", None, 3)
 
 
 @pytest.mark.parametrize(
