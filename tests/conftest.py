@@ -28,9 +28,8 @@ def plain(node: DictConfig) -> dict:
     return OmegaConf.to_container(node, resolve=True)
 
 
-SWEEP = [
-    "variant=baseline,soft,hard",
-    "seed=1,2",
+# A real run on the default (envpool) backend in a few seconds: 4 envs, 20-step episodes, two 64-frame batches.
+TINY_ENVPOOL = [
     "backend.num_envs=4",
     "env.config.duration=20",
     "ppo.total_frames=128",
@@ -39,6 +38,7 @@ SWEEP = [
     "ppo.num_epochs=2",
     "progress=false",
 ]
+SWEEP = ["variant=baseline,soft,hard", "seed=1,2", *TINY_ENVPOOL]
 
 
 @pytest.fixture(scope="session")

@@ -8,21 +8,13 @@ import sys
 
 import pytest
 import torch
-from conftest import compose_cfg
+from conftest import TINY_ENVPOOL, compose_cfg
 
 import safedrive.train
 from safedrive.errors import NonFiniteError
 from safedrive.runs import load_checkpoint
 
-TINY = [
-    "backend.num_envs=4",
-    "env.config.duration=20",
-    "ppo.total_frames=256",
-    "ppo.frames_per_batch=64",
-    "ppo.minibatch_size=32",
-    "ppo.num_epochs=2",
-    "progress=false",
-]
+TINY = [*TINY_ENVPOOL, "ppo.total_frames=256"]  # four batches
 
 
 def test_an_exploding_learning_rate_stops_the_run_with_exit_3(tmp_path):

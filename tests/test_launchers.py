@@ -10,21 +10,12 @@ from pathlib import Path
 
 import pytest
 import yaml
+from conftest import TINY_ENVPOOL
 
 from safedrive.resources import capped_threads, cpu_budget
 from safedrive.runs import load_checkpoint
 
-TINY = [
-    "variant=baseline,hard",
-    "backend.num_envs=4",
-    "env.config.duration=20",
-    "ppo.total_frames=128",
-    "ppo.frames_per_batch=64",
-    "ppo.minibatch_size=32",
-    "ppo.num_epochs=2",
-    "progress=false",
-    "logger=csv",
-]
+TINY = ["variant=baseline,hard", *TINY_ENVPOOL, "logger=csv"]
 CPUS = len(os.sched_getaffinity(0))
 FAKE_SLURM = Path(__file__).resolve().parent / "fake_slurm"
 

@@ -8,15 +8,9 @@ import shutil
 import subprocess
 import sys
 
-RUN = [
-    "backend.num_envs=4",
-    "env.config.duration=20",
-    "ppo.total_frames=128",
-    "ppo.frames_per_batch=64",
-    "ppo.minibatch_size=32",
-    "ppo.num_epochs=2",
-    "progress=false",
-]  # the default loggers: CSV and offline wandb
+from conftest import TINY_ENVPOOL
+
+RUN = TINY_ENVPOOL  # with the default loggers: CSV and offline wandb
 LOOPBACK = ("127.", "::1", "localhost")
 
 AUDIT_HOOK = """
