@@ -13,9 +13,11 @@ need pickled objects). A resumed run starts fresh episodes, with the collector s
 
 from __future__ import annotations
 
-import csv
+import fcntl
+import os
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +29,9 @@ from safedrive.errors import ConfigError
 from safedrive.loggers import wandb_steps
 from safedrive.runs import CHECKPOINT, load_checkpoint
 
-RESUME_OVERRIDES = ("progress", "device", "torch_threads")  # may differ on resume: they change no result
+# May differ on resume: they change the display, the device or the thread count, not the config.
+RESUME_OVERRIDES = ("progress", "device", "torch_threads")
+RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
 
 
 def rng_state() -> dict[str, Any]:
@@ -59,7 +63,10 @@ def save_checkpoint(path: Path, modules: Mapping[str, Any], config: dict, frames
     state = {name: module.state_dict() for name, module in modules.items()}
     state |= {"config": config, "frames": frames, "rng": rng_state(), **extra}
     tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(state, tmp)
+    with tmp.open("wb") as handle:
+        torch.save(state, handle)
+        handle.flush()
+        os.fsync(handle.fileno())  # on disk before the rename makes it the checkpoint
     tmp.replace(path)
 
 
@@ -90,6 +97,15 @@ def check_resume(run_dir: Path, overrides: Sequence[str]) -> None:
             f"resume={str(run_dir)!r} continues that run's saved config; drop {' '.join(changed)} "
             f"(allowed with resume: {', '.join(RESUME_OVERRIDES)})"
         )
+    from safedrive.config import validate  # here: safedrive.config imports this module
+    from safedrive.keys import one_line
+
+    try:
+        validate(OmegaConf.load(run_dir / "config.yaml"))
+    except ConfigError as error:
+        raise ConfigError(f"resume={str(run_dir)!r}: its config.yaml: {error}") from None
+    except Exception as error:  # a config.yaml that is not one of this safedrive's
+        raise ConfigError(f"resume={str(run_dir)!r}: its config.yaml: {one_line(error)}") from None
 
 
 def resume_config(cfg: Any, run_dir: Path) -> Any:
@@ -107,6 +123,11 @@ def load_resume_state(run_dir: Path, config: Mapping[str, Any]) -> dict[str, Any
     if not path.is_file():
         return None
     state = load_checkpoint(path)
+    missing = [key for key in RESUME_KEYS if key not in state]
+    if missing:
+        raise ConfigError(
+            f"{path} cannot be resumed: it lacks {', '.join(missing)} (a checkpoint of an older safedrive)"
+        )
     difference = config_difference(state["config"], config)
     if difference:
         raise ConfigError(
@@ -116,24 +137,34 @@ def load_resume_state(run_dir: Path, config: Mapping[str, Any]) -> dict[str, Any
     return state
 
 
+def whole_rows(path: Path) -> list[tuple[int, str]]:
+    """The ``step,value`` rows of a CSV file that were written whole (a kill can cut the last one)."""
+    rows = []
+    for line in path.read_text().splitlines(keepends=True):
+        step, _, value = line.rstrip("\n").partition(",")
+        try:
+            float(value)
+            rows.append((int(step), line))
+        except ValueError:
+            continue
+        if not line.endswith("\n"):
+            rows.pop()
+    return rows
+
+
 def truncate_csv(csv_dir: Path, after: int) -> None:
-    """Drops the rows logged past step ``after`` from every CSV file under ``csv_dir``."""
+    """Keeps, in every CSV file under ``csv_dir``, the whole rows up to step ``after``."""
     for path in csv_dir.rglob("*.csv"):
-        with path.open(newline="") as handle:
-            rows = [row for row in csv.reader(handle) if row and int(row[0]) <= after]
+        rows = [line for step, line in whole_rows(path) if step <= after]
         tmp = path.with_name(f".{path.name}.tmp")
-        with tmp.open("w", newline="") as handle:
-            handle.writelines(",".join(row) + "\n" for row in rows)
+        tmp.write_text("".join(rows))
         tmp.replace(path)
 
 
 def csv_steps(csv_dir: Path) -> list[int]:
     """The steps of the ``frames`` CSV file: it is written last in each row, so its rows are whole ones."""
     path = csv_dir / "frames.csv"
-    if not path.is_file():
-        return []
-    with path.open(newline="") as handle:
-        return [int(row[0]) for row in csv.reader(handle) if row]
+    return [step for step, _ in whole_rows(path)] if path.is_file() else []
 
 
 def repair_logs(run_dir: Path, history: Sequence[tuple[int, Mapping[str, float]]], logger: Any) -> int:
@@ -155,3 +186,18 @@ def repair_logs(run_dir: Path, history: Sequence[tuple[int, Mapping[str, float]]
                 logger.log_scalars(metrics, step=step, only=name)
                 replayed += 1
     return replayed
+
+
+@contextmanager
+def run_lock(run_dir: Path) -> Iterator[None]:
+    """One training process per run directory (a relaunch while the first still runs, an overlapping requeue).
+
+    The lock is the kernel's (``flock``): it goes with the process, ``kill -9`` included.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with (run_dir / ".lock").open("w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(f"{run_dir} is in use: another process is training in it") from None
+        yield

@@ -14,7 +14,7 @@ from functools import cache
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from safedrive import schema
 from safedrive.envpool_backend import envpool_kwargs
@@ -56,14 +56,15 @@ FLAGS_WITH_VALUE = {"-cp", "--config-path", "-cn", "--config-name", "-cd", "--co
 INFO_FLAGS = {"-h", "--help", "--hydra-help", "-i", "--info", "-c", "--cfg", "-sc", "--shell-completion", "--version"}
 
 
-def command_line_overrides(argv: Sequence[str]) -> list[str]:
-    """The config overrides of a command line: flags, their values and ``hydra.*`` settings dropped."""
+def command_line_overrides(argv: Sequence[str], hydra: bool = False) -> list[str]:
+    """The config overrides of a command line (flags and their values dropped): Hydra's own settings
+    (``hydra/launcher=...``, ``hydra.launcher.n_jobs=...``) if ``hydra``, else the others."""
     overrides, skip = [], False
     for arg in argv:
         if skip or arg in FLAGS_WITH_VALUE:
             skip = not skip
             continue
-        if not arg.startswith("-") and not re.match(r"[+~]*hydra[./]", arg):
+        if not arg.startswith("-") and bool(re.match(r"[+~]*hydra[./]", arg)) == hydra:
             overrides.append(arg)
     return overrides
 
@@ -95,7 +96,8 @@ def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
     except Exception as error:
         raise ConfigError(one_line(error)) from None
     with initialize_config_dir(str(conf_dir), version_base="1.3"):
-        configs = [_compose(compose, job) for job in jobs]
+        settings = command_line_overrides(argv, hydra=True)
+        configs = [_compose(compose, job, settings) for job in jobs]
     for cfg in configs:
         if cfg.resume is not None and multirun:
             raise ConfigError(
@@ -109,9 +111,13 @@ def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
     return len(configs)
 
 
-def _compose(compose: Any, overrides: list[str]) -> DictConfig:
+def _compose(compose: Any, overrides: list[str], settings: list[str]) -> DictConfig:
+    """The job's config; Hydra's own ``settings`` (the launcher and its keys) are checked with it, then dropped."""
     try:
-        return compose("config", overrides=overrides)
+        cfg = compose("config", overrides=[*overrides, *settings], return_hydra_config=True)
+        with open_dict(cfg):
+            cfg.pop("hydra")
+        return cfg
     except Exception as error:
         message = one_line(error)
     if not any(override.split("=")[0].lstrip("+~") in message for override in overrides):

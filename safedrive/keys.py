@@ -27,6 +27,8 @@ def allowed_keys(full_key: str) -> str:
     parent = full_key.rsplit(".", 1)[0] if "." in full_key else ""
     if parent == "backend":
         return BACKEND_KEYS
+    if parent.startswith("hydra"):
+        return f"the keys of {parent} (`python -m safedrive.train <its overrides> --cfg hydra` lists them)"
     if parent.startswith("env.config"):
         return ENV_CONFIG_KEYS
     node: Any = schema.Config
@@ -76,6 +78,12 @@ def one_line(error: BaseException) -> str:
             return f"{full_key}={value.group(1)!r} is not allowed; {full_key} must be of type {kind}"
         return f"{full_key}: {head}"
     text = str(error).strip()
+    missing = re.search(
+        r"Could not find '(.+)/([^/']+)'\s+Available options in '\1':\s+(.*?)(?:\nConfig search path|$)", text, re.S
+    )
+    if missing:
+        options = ", ".join(missing.group(3).split())
+        return f"{missing.group(1)}={missing.group(2)!r} is not known; allowed: {options}"
     ambiguous = re.match(r"Ambiguous value for argument '(.*?)'", text)
     if ambiguous:
         return f"{ambiguous.group(1)} gives several values: add -m to sweep them, or write a list as key=[a,b]"

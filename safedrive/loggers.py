@@ -20,8 +20,8 @@ class RunLogger:
 
     def log_scalars(self, metrics: Mapping[str, float], step: int, only: str | None = None) -> None:
         """Logs one row at ``step`` (frames) to every logger, or to the ``only`` one."""
-        for name, logger in self.loggers.items():
-            if only is not None and name != only:
+        for kind, logger in self.loggers.items():
+            if only is not None and kind != only:
                 continue
             if isinstance(logger, WandbLogger):  # wandb's own step is the frame count, across resumed segments
                 logger.log_metrics(dict(metrics), step=step, override_global_step=True)
@@ -75,6 +75,8 @@ def _records(data: bytes) -> Iterator[bytes]:
             pos += block - pos % block
             continue
         _, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
+        if pos + 7 + length > len(data):  # the file was cut inside this record (a kill)
+            return
         chunk = data[pos + 7 : pos + 7 + length]
         pos += 7 + length
         if kind == 1:  # a whole record
@@ -90,13 +92,17 @@ def wandb_steps(run_dir: Path) -> list[int]:
 
     A kill can cut a segment short: wandb writes it from a buffer, so its last rows may be missing.
     """
+    from google.protobuf.message import DecodeError
     from wandb.proto import wandb_internal_pb2
 
     steps = []
     for path in sorted((run_dir / "wandb").glob("offline-run-*/*.wandb")):
         for data in _records(path.read_bytes()):
             record = wandb_internal_pb2.Record()
-            record.ParseFromString(data)
+            try:
+                record.ParseFromString(data)
+            except DecodeError:  # a damaged tail: what came before it stands
+                break
             if record.WhichOneof("record_type") == "history":
                 items = {"/".join(item.nested_key) or item.key: item.value_json for item in record.history.item}
                 steps.append(int(items["_step"]))

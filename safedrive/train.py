@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 import random
+import re
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -34,6 +35,7 @@ from safedrive.checkpoint import (
     load_resume_state,
     repair_logs,
     resume_config,
+    run_lock,
     save_checkpoint,
     set_rng_state,
 )
@@ -106,14 +108,37 @@ def loss_parts(losses: TensorDictBase) -> str:
     return ", ".join(f"{LOSS_METRICS[k]}={float(losses[k].detach()):.4g}" for k in LOSS_METRICS if k in losses)
 
 
+# torch's refusals to sample from a distribution whose parameters overflowed.
+NON_FINITE = re.compile(r"contains either `inf`, `nan`|found invalid values|\b(nan|inf)\b")
+
+
+def non_finite(error: Exception) -> NonFiniteError | None:
+    """``error`` as a non-finite error, if torch raised it because the policy's outputs are NaN or inf."""
+    first = str(error).strip().splitlines()[0] if str(error).strip() else ""
+    if isinstance(error, (RuntimeError, ValueError)) and NON_FINITE.search(first):
+        return NonFiniteError(f"the policy's outputs are not finite ({first})")
+    return None
+
+
 def compute_losses(loss_module: ClipPPOLoss, batch: TensorDictBase) -> TensorDictBase:
     """The PPO losses; a policy whose outputs overflowed (torch refuses to sample it) is a non-finite error."""
     try:
         return loss_module(batch)
     except (RuntimeError, ValueError) as error:
-        if "inf" not in str(error) and "nan" not in str(error):
-            raise
-        raise NonFiniteError(f"the policy's outputs are not finite ({str(error).splitlines()[0]})") from None
+        raise (non_finite(error) or error) from None
+
+
+def collected(collector: Collector | MultiSyncCollector) -> Iterator[TensorDictBase]:
+    """The collector's batches; a policy that samples from NaN or inf outputs is a non-finite error."""
+    batches = iter(collector)
+    while True:
+        try:
+            data = next(batches)
+        except StopIteration:
+            return
+        except (RuntimeError, ValueError) as error:
+            raise (non_finite(error) or error) from None
+        yield data
 
 
 def check_finite(loss_module: ClipPPOLoss, sample: TensorDictBase) -> None:
@@ -229,16 +254,10 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not cfg.progress)
     start, start_frames = time.perf_counter(), frames
     try:
-        for data in collector:
+        for data in collected(collector):
             frames += data.numel()
             metrics = batch_metrics(data)
-            try:
-                metrics |= ppo_update(data, loss_module, advantage, optimizer, cfg.ppo)
-            except NonFiniteError as error:
-                kept = f"the last good checkpoint ({saved} frames) is kept" if saved else "no checkpoint was written"
-                raise NonFiniteError(
-                    f"{error} in the update at {frames} frames; stopped, {kept} in {run_dir}"
-                ) from None
+            metrics |= ppo_update(data, loss_module, advantage, optimizer, cfg.ppo)
             collector.update_policy_weights_()
             metrics["perf/fps"] = (frames - start_frames) / (time.perf_counter() - start)
             metrics["frames"] = float(frames)
@@ -256,6 +275,9 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
                 length=metrics.get("train/episode_length", float("nan")),
                 refresh=False,
             )
+    except NonFiniteError as error:
+        kept = f"the last good checkpoint ({saved} frames) is kept" if saved else "no checkpoint was written"
+        raise NonFiniteError(f"{error} at {frames} frames; stopped, {kept} in {run_dir}") from None
     finally:
         progress.close()
         collector.shutdown()
@@ -266,11 +288,12 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     hydra_cfg = HydraConfig.get()
-    run_dir = Path(hydra_cfg.runtime.output_dir)  # with resume=<dir>, that directory
+    run_dir = Path(cfg.resume) if cfg.resume is not None else Path(hydra_cfg.runtime.output_dir)
     try:
         if cfg.resume is not None:
             cfg = resume_config(cfg, run_dir)
-        train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
+        with run_lock(run_dir):
+            train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

@@ -7,6 +7,7 @@ import sys
 
 import pytest
 from conftest import compose_cfg
+from omegaconf import OmegaConf
 
 import safedrive.train
 from safedrive.config import ConfigError, check_command_line, check_group_choices, validate
@@ -126,6 +127,8 @@ SCHEMA_RULES = [
     (["-m", "seed=1,x"], "seed='x' is not allowed"),
     (["resume=/nonexistent/run"], "resume='/nonexistent/run': no checkpoint.pt in /nonexistent/run"),
     (["-m", "resume=/some/run"], "resume='/some/run' continues one run"),
+    (["-m", "hydra/launcher=jobllib"], "hydra/launcher='jobllib' is not known; allowed: basic, joblib, slurm"),
+    (["-m", "hydra/launcher=joblib", "hydra.launcher.n_jobz=2"], "hydra.launcher.n_jobz is not a known key"),
 ]
 
 
@@ -142,9 +145,12 @@ def test_a_whole_sweep_is_checked_and_counted():
     assert check_command_line(["--cfg", "job", "+nonsense=1"]) == 0  # Hydra's own flags are left to Hydra
 
 
-def test_resume_refuses_overrides_that_change_results(tmp_path):
+def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"")
     (tmp_path / "config.yaml").write_text("seed: 1\n")
+    with pytest.raises(ConfigError, match=r"its config.yaml: device: Missing key device"):
+        check_command_line([f"resume={tmp_path}"])
+    OmegaConf.save(compose_cfg(), tmp_path / "config.yaml", resolve=True)
     with pytest.raises(ConfigError, match=r"drop ppo.lr=1 \(allowed with resume: progress, device, torch_threads\)"):
         check_command_line([f"resume={tmp_path}", "ppo.lr=1"])
     assert check_command_line([f"resume={tmp_path}", "progress=false"]) == 1

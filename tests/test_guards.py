@@ -23,7 +23,7 @@ def test_an_exploding_learning_rate_stops_the_run_with_exit_3(tmp_path):
     result = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, env={**os.environ}, timeout=300)
     assert result.returncode == 3
     [line] = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert "not finite" in line and "in the update at 64 frames" in line and "no checkpoint was written" in line
+    assert "not finite" in line and "at 64 frames; stopped" in line and "no checkpoint was written" in line
     assert not (run / "checkpoint.pt").exists()
 
 

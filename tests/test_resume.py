@@ -19,7 +19,7 @@ from omegaconf import OmegaConf
 
 from safedrive.checkpoint import repair_logs, rng_state, set_rng_state, truncate_csv
 from safedrive.errors import ConfigError
-from safedrive.loggers import RunLogger, wandb_steps
+from safedrive.loggers import wandb_steps
 from safedrive.runs import load_checkpoint
 from safedrive.train import train
 
@@ -165,14 +165,25 @@ def test_log_repair_by_hand(tmp_path):
     csv_dir = tmp_path / "csv" / "scalars"
     (csv_dir / "train").mkdir(parents=True)
     (csv_dir / "frames.csv").write_text("64,64.0\n128,128.0\n")
-    (csv_dir / "train" / "reward.csv").write_text("64,0.5\n128,0.6\n192,0.7\n")  # a row cut by the kill
+    (csv_dir / "train" / "reward.csv").write_text("64,0.5\n128,0.6\n192,0.7\n")  # a row past the checkpoint
     truncate_csv(csv_dir, after=128)
     assert steps_of(csv_dir / "train" / "reward.csv") == [64, 128]
-    (csv_dir / "train" / "reward.csv").write_text("64,0.5\n128,0.6\n192,0.7\n")
+    (csv_dir / "frames.csv").write_text("64,64.0\n128,128.0\n19")  # the kill cut this row
+    (csv_dir / "train" / "reward.csv").write_text("64,0.5\n128,0.6\n192,0.7\n")  # a row frames.csv lacks
     logger = RecordingLogger()
     logger.loggers = {"csv": None, "wandb": None}
     history = [(64, {}), (128, {}), (192, {}), (256, {})]
     assert repair_logs(tmp_path, history, logger) == 2 + 4  # CSV lacks 192 and 256; wandb holds nothing
     assert steps_of(csv_dir / "train" / "reward.csv") == [64, 128]  # the partial 192 row is gone
+    assert (csv_dir / "frames.csv").read_text() == "64,64.0\n128,128.0\n"  # and the cut line
     assert logger.rows == [(64, "wandb"), (128, "wandb"), (192, "csv"), (192, "wandb"), (256, "csv"), (256, "wandb")]
-    assert isinstance(RunLogger({}), RunLogger)
+
+
+def test_one_training_process_per_run_directory(tmp_path):
+    from safedrive.checkpoint import run_lock
+
+    held = pytest.raises(ConfigError, match=f"{tmp_path} is in use: another process is training")
+    with run_lock(tmp_path), held, run_lock(tmp_path):
+        pass
+    with run_lock(tmp_path):  # released with its holder
+        pass
