@@ -38,7 +38,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
 
 from safedrive.envs import make_env
-from safedrive.errors import ConfigError
+from safedrive.errors import ConfigError, OneLineParser
 from safedrive.runs import find_runs, load_actor, load_checkpoint, policy_shape
 from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.video import log_videos_to_wandb, record_videos
@@ -156,7 +156,7 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
         videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
         result["videos"] = [str(path) for path in videos]
         if cfg["logger"].get("wandb"):
-            log_videos_to_wandb(run_dir, videos, result["metrics"])
+            log_videos_to_wandb(run_dir, videos, result["metrics"], step=state["frames"])
     name = "eval_stochastic.json" if args.stochastic else "eval.json"
     tmp = run_dir / f".{name}.tmp"
     tmp.write_text(json.dumps(result, indent=1))
@@ -177,7 +177,7 @@ def table(results: Sequence[dict[str, Any]]) -> str:
 
 
 def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("path", type=Path, help="a run directory, or a multirun directory of runs")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per run (default 100)")
     parser.add_argument("--backend", choices=["envpool", "gym"], default="envpool")

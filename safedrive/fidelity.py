@@ -29,6 +29,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from safedrive.envs import make_env
+from safedrive.errors import OneLineParser
 from safedrive.runs import load_actor, load_checkpoint, policy_shape
 from safedrive.stats import mean_ci
 
@@ -126,7 +127,7 @@ def markdown(rows: Sequence[Mapping[str, Any]], backends: Sequence[str]) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100, help="episodes per policy and backend")
     parser.add_argument(
         "--policies", nargs="*", default=["idle", "random", "faster"], choices=["idle", "random", "faster"]

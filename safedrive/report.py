@@ -23,6 +23,7 @@ import argparse
 import csv
 import itertools
 import json
+import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -33,12 +34,13 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from safedrive import plots
-from safedrive.errors import ConfigError
+from safedrive.errors import ConfigError, OneLineParser
 from safedrive.evaluate import METRICS
 from safedrive.stats import holm, mean_ci, welch_p
 
 ORDER = ["baseline", "soft", "hard", "lagrangian"]
 EVAL_FILES = ("eval.json", "eval_stochastic.json")
+EVAL_SETUP = ("episodes", "policy", "backend", "eval_seed")
 CURVES = ("train/episode_return", "train/env_return", "train/episode_length", "train/collisions_per_episode")
 
 
@@ -81,8 +83,12 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
     runs = []
     for run_dir in candidates:
         csv_dir = run_dir / "csv" / "scalars"
-        if not (run_dir / "config.yaml").is_file() or not any(csv_dir.rglob("*.csv")):
+        if not (run_dir / "config.yaml").is_file():
             continue
+        if not any(csv_dir.rglob("*.csv")):
+            raise ConfigError(
+                f"{run_dir} has no CSV logs in {csv_dir} (trained with logger.csv off?); the report reads them"
+            )
         cfg = OmegaConf.load(run_dir / "config.yaml")
         scalars = read_scalars(csv_dir)
         missing = [name for name in (*CURVES, "train/episodes") if name not in scalars]
@@ -155,12 +161,17 @@ def final_table(
     return cells, tests
 
 
+def cell(mean: float, low: float, high: float, seeds: int) -> str:
+    """``mean [low, high]``; with one seed there is no interval over seeds."""
+    return f"{mean:.3g} [{low:.3g}, {high:.3g}]" if seeds > 1 else f"{mean:.3g} (1 seed: no interval)"
+
+
 def markdown_table(cells: dict[str, dict[str, tuple[float, float, float, int]]]) -> str:
     names = list(cells)
     head = "| metric | " + " | ".join(f"{plots.title(n)} ({cells[n]['env_return'][3]} seeds)" for n in names) + " |"
     lines = [head, "|" + "---|" * (len(names) + 1)]
     for metric, label in METRICS.items():
-        row = [f"{cells[n][metric][0]:.3g} [{cells[n][metric][1]:.3g}, {cells[n][metric][2]:.3g}]" for n in names]
+        row = [cell(*cells[n][metric][:3], seeds=cells[n][metric][3]) for n in names]
         lines.append(f"| {label} | " + " | ".join(row) + " |")
     return "\n".join(lines)
 
@@ -172,10 +183,9 @@ def markdown_tests(tests: Sequence[dict]) -> str:
     ]
     for t in tests:
         pair = f"{plots.title(t['a'])} - {plots.title(t['b'])}"
-        sig = "yes" if t["p_holm"] < 0.05 else "no"
-        lines.append(
-            f"| {METRICS[t['metric']]} | {pair} | {t['diff']:.3g} | {t['p']:.3g} | {t['p_holm']:.3g} | {sig} |"
-        )
+        sig = "n/a" if math.isnan(t["p_holm"]) else "yes" if t["p_holm"] < 0.05 else "no"
+        p, p_holm = ("n/a" if math.isnan(v) else f"{v:.3g}" for v in (t["p"], t["p_holm"]))
+        lines.append(f"| {METRICS[t['metric']]} | {pair} | {t['diff']:.3g} | {p} | {p_holm} | {sig} |")
     return "\n".join(lines)
 
 
@@ -194,8 +204,7 @@ def training_table(groups: dict[str, list[Run]], last: int) -> list[str]:
         cells = []
         for name in names:
             per_seed = [np.mean([v for _, v in sorted(r.scalars[metric].items())][-last:]) for r in groups[name]]
-            mean, low, high = mean_ci(per_seed)
-            cells.append(f"{mean:.3g} [{low:.3g}, {high:.3g}]")
+            cells.append(cell(*mean_ci(per_seed), seeds=len(per_seed)))
         lines.append(f"| `{metric}` | " + " | ".join(cells) + " |")
     return [*lines, ""]
 
@@ -205,9 +214,10 @@ def figure_sections(groups: dict[str, list[Run]], out_dir: Path, smooth: int, cu
     lines = [f"Curves: trailing mean over {smooth} batches per seed, then the mean over seeds with a 95% t band.", ""]
     for number, (name, group) in enumerate(groups.items(), start=1):
         curves = {metric: curve_matrix(group, metric, smooth) for metric in CURVES[:3]}
-        figure = f"fig{number}_{name}.png"
+        figure = f"fig{number}_{name}.png" if number <= 3 else f"curves_{name}.png"  # the paper has Figures 1-3
+        heading = f"Figure {number}" if number <= 3 else "Training curves"
         plots.training_figure(out_dir / figure, name, order, curves, len(group))
-        lines += [f"## Figure {number}: {plots.title(name)}", "", f"![{plots.title(name)}]({figure})", ""]
+        lines += [f"## {heading}: {plots.title(name)}", "", f"![{plots.title(name)}]({figure})", ""]
     samples = {name: stable_lengths(group, cutoff) for name, group in groups.items()}
     samples = {name: values for name, values in samples.items() if values.size}
     plots.length_boxplot(out_dir / "fig4_episode_length.png", samples, order, cutoff.label)
@@ -244,13 +254,23 @@ def evaluation_sections(
 
 
 def evaluation_section(groups: dict[str, list[Run]], eval_file: str) -> list[str]:
+    setups = {
+        tuple(run.evaluations[eval_file][key] for key in EVAL_SETUP) for group in groups.values() for run in group
+    }
+    if len(setups) > 1:
+        raise ConfigError(
+            f"the runs' {eval_file} files come from different evaluations ({', '.join(EVAL_SETUP)}: "
+            f"{'; '.join(map(str, sorted(setups, key=str)))}); evaluate them all with the same options"
+        )
     cells, tests = final_table(groups, eval_file)
     first = next(iter(groups.values()))[0].evaluations[eval_file]
     setup = f"{first['episodes']} episodes per run, {first['policy']} policy, {first['backend']} backend"
     return [
         f"## Final evaluation: {first['policy']} policy ({eval_file})",
         "",
-        f"{setup}, eval seed {first['eval_seed']}; mean over seeds with a 95% t interval.",
+        f"{setup}, eval seed {first['eval_seed']}; mean over seeds with a 95% t interval. Every run meets the"
+        " same episodes (the same eval seed), so the interval is the spread between the trained policies;"
+        " each run's own interval over its episodes is in its evaluation file.",
         "",
         markdown_table(cells),
         "",
@@ -282,7 +302,7 @@ def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_fi
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("path", type=Path, help="a multirun directory (or one run directory)")
     parser.add_argument("--out", type=Path, help="output directory (default: <path>/report)")
     parser.add_argument("--smooth", type=int, default=3, help="trailing-mean window in batches (default 3; 1 = none)")

@@ -7,8 +7,8 @@ Each is capped at the job's share of the CPUs:
 - joblib (``hydra/launcher=joblib``) runs ``n_jobs`` at once (-1: one per CPU): ``cpus // n_jobs``;
 - submitit (``submitit_local``, ``submitit_slurm``): ``cpus_per_task`` (1 when unset).
 
-EnvPool's thread count does not change its results, and ``torch_threads`` only changes float
-reduction order, so the cap changes speed, not what a seed trains.
+EnvPool's thread count does not change its results; torch's can change the float rounding of the
+update. The cap is for speed.
 """
 
 from __future__ import annotations

@@ -35,12 +35,15 @@ def wilson_ci(successes: int, n: int, level: float = 0.95) -> Interval:
 def ratio_ci(numerators: np.ndarray, denominators: np.ndarray, level: float = 0.95) -> Interval:
     """``sum(num) / sum(den)`` with a delta-method t interval over the paired units, floored at 0.
 
-    Used for collisions per distance: episodes are the units, so long episodes weigh more.
+    Used for collisions per distance: episodes are the units, so long episodes weigh more. With no
+    event at all the interval is [0, -ln(0.025) / sum(den)] (the exact Poisson bound, 3.69 events).
     """
     num = np.asarray(numerators, dtype=np.float64)
     den = np.asarray(denominators, dtype=np.float64)
     n = num.size
     ratio = float(num.sum() / den.sum())
+    if num.sum() == 0:  # no event: the exact Poisson upper bound, -ln(alpha / 2) events over the exposure
+        return 0.0, 0.0, float(-math.log((1 - level) / 2) / den.sum())
     if n < 2:
         return ratio, ratio, ratio
     residual = num - ratio * den
@@ -50,15 +53,29 @@ def ratio_ci(numerators: np.ndarray, denominators: np.ndarray, level: float = 0.
 
 
 def welch_p(a: Sequence[float], b: Sequence[float]) -> float:
-    """Two-sided p-value of Welch's t-test (unequal variances); 1.0 when it is undefined."""
+    """Two-sided p-value of Welch's t-test (unequal variances).
+
+    NaN with fewer than 2 values on a side (no test); with no spread on either side, 1.0 for equal means
+    and 0.0 for different ones (the values are exact).
+    """
     x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if x.size < 2 or y.size < 2 or (x.std() == 0 and y.std() == 0):
-        return 1.0 if x.mean() == y.mean() or x.size < 2 or y.size < 2 else 0.0
+    if x.size < 2 or y.size < 2:
+        return math.nan
+    if x.std() == 0 and y.std() == 0:
+        return 1.0 if x.mean() == y.mean() else 0.0
     return float(stats.ttest_ind(x, y, equal_var=False).pvalue)
 
 
 def holm(p_values: Sequence[float]) -> list[float]:
-    """Holm-Bonferroni adjusted p-values, in the input order."""
+    """Holm-Bonferroni adjusted p-values, in the input order (NaN, no test, stays NaN and is not counted)."""
+    tested = [i for i, p in enumerate(p_values) if not math.isnan(p)]
+    adjusted = [math.nan] * len(p_values)
+    for index, value in zip(tested, _holm([p_values[i] for i in tested]), strict=True):
+        adjusted[index] = value
+    return adjusted
+
+
+def _holm(p_values: Sequence[float]) -> list[float]:
     order = sorted(range(len(p_values)), key=lambda i: p_values[i])
     adjusted = [0.0] * len(p_values)
     running = 0.0

@@ -68,15 +68,16 @@ def record_videos(
     return paths
 
 
-def log_videos_to_wandb(run_dir: Path, videos: list[Path], metrics: Mapping[str, Any]) -> None:
-    """Adds the videos and the evaluation means to the run's offline wandb run (same run id)."""
+def log_videos_to_wandb(run_dir: Path, videos: list[Path], metrics: Mapping[str, Any], step: int) -> None:
+    """Adds the videos and the evaluation means to the run's offline wandb run (same run id), at ``step``
+    (the frames the policy was trained on: wandb's step in the training rows)."""
     import wandb
 
     run = wandb.init(
         dir=str(run_dir), mode="offline", id=wandb_run_id(run_dir), resume="allow", reinit="finish_previous"
     )
     try:
-        run.log({f"eval/video_{j}": wandb.Video(str(path), format="mp4") for j, path in enumerate(videos)})
+        run.log({f"eval/video_{j}": wandb.Video(str(path), format="mp4") for j, path in enumerate(videos)}, step=step)
         run.summary.update({f"eval/{name}": value["mean"] for name, value in metrics.items()})
     finally:
         run.finish()

@@ -51,7 +51,7 @@ def test_summary_by_hand():
 
 def test_the_evaluation_seed_decides_the_episodes(evaluated_sweep, tmp_path):
     sweep, results = evaluated_sweep
-    run = sweep / "0_baseline_seed1"
+    run = shutil.copytree(sweep / "0_baseline_seed1", tmp_path / "run")  # the shared sweep keeps its eval.json
     again = main([str(run), "--episodes", "8", "--num-envs", "4"])[0]
     assert again["per_episode"] == results[0]["per_episode"]
     other = main([str(run), "--episodes", "8", "--num-envs", "4", "--seed", "7"])[0]

@@ -15,6 +15,8 @@ LOOPBACK = ("127.", "::1", "localhost")
 
 AUDIT_HOOK = """
 import os, sys
+with open(os.environ["NET_LOG"], "a") as log:
+    log.write(f"hook loaded in {os.getpid()}\\n")
 def _record(event, args):
     sends = ("socket.connect", "socket.sendto")
     target = args[0] if event == "socket.getaddrinfo" else args[1] if event in sends else None
@@ -51,5 +53,8 @@ def test_the_default_run_connects_to_no_network_address(tmp_path):
         remote = [a or b for a, b in addresses if not (a or b).startswith(LOOPBACK)]
         assert "connect(" in text  # the trace saw the run's own local sockets (wandb's service)
     else:
-        remote = [line for line in text.splitlines() if "'" in line and not any(h in line for h in LOOPBACK)]
-    assert remote == [], remote
+        assert "hook loaded" in text  # the hook ran in the run's processes
+        events = [line for line in text.splitlines() if line.startswith("socket.")]
+        remote = [line for line in events if not any(h in line for h in LOOPBACK)]
+    dns = re.findall(r"sin6?_port=htons\(53\)", text) if strace else []  # name lookups, to any resolver
+    assert remote == [] and dns == [], (remote, dns)

@@ -31,6 +31,7 @@ def test_wilson_by_hand():
     centre = (p + Z**2 / (2 * n)) / (1 + Z**2 / n)
     half = Z * math.sqrt(p * (1 - p) / n + Z**2 / (4 * n * n)) / (1 + Z**2 / n)
     assert wilson_ci(5, 20) == pytest.approx((0.25, centre - half, centre + half))
+    assert wilson_ci(5, 20)[1:] == pytest.approx((0.1119, 0.4687), abs=1e-4)  # the published Wilson interval
 
 
 def test_ratio_ci_by_hand():
@@ -42,7 +43,8 @@ def test_ratio_ci_by_hand():
     se = residual.std(ddof=1) / (2 * 3.0)  # sqrt(n) * mean(den)
     half = 3.182446305284263 * se  # t(0.975, 3)
     assert (low, high) == pytest.approx((max(0.0, ratio - half), ratio + half))
-    assert ratio_ci(np.zeros(5), np.ones(5)) == (0.0, 0.0, 0.0)
+    # No event in 5 km: the exact Poisson 95% upper bound is -ln(0.025) = 3.689 events, over 5.
+    assert ratio_ci(np.zeros(5), np.ones(5)) == pytest.approx((0.0, 0.0, 3.6888794541139363 / 5))
 
 
 def test_welch_and_holm_by_hand():
@@ -54,7 +56,10 @@ def test_welch_and_holm_by_hand():
     from scipy import stats
 
     assert welch_p(a, b) == pytest.approx(2 * stats.t.sf(abs(t), df))
+    assert math.isnan(welch_p([1.0], [2.0, 3.0]))  # one seed: no test
     assert welch_p([1.0, 1.0], [1.0, 1.0]) == 1.0
     assert welch_p([1.0, 1.0], [2.0, 2.0]) == 0.0
     assert holm([0.01, 0.04, 0.03]) == pytest.approx([0.03, 0.06, 0.06])
     assert holm([0.5, 0.001]) == pytest.approx([0.5, 0.002])
+    adjusted = holm([0.01, math.nan, 0.04])  # an untested pair neither counts nor gets a p-value
+    assert adjusted[0] == pytest.approx(0.02) and math.isnan(adjusted[1]) and adjusted[2] == pytest.approx(0.04)

@@ -1,4 +1,4 @@
-# Sweeps on a Slurm cluster through submitit (pip install -e ".[slurm]"):
+# Sweeps on a Slurm cluster through submitit (pip install -e ".[launchers]"):
 #   python -m safedrive.train -m hydra/launcher=slurm hydra.launcher.partition=<partition> \
 #       variant=baseline,soft,hard seed=1,2,3,4,5
 # Each job is one array task. Its torch and EnvPool threads are capped at cpus_per_task.
