@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import logging
 import random
-import re
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -42,22 +41,14 @@ from safedrive.checkpoint import (
 from safedrive.config import ConfigError, check_command_line, validate
 from safedrive.envs import make_env
 from safedrive.errors import NonFiniteError
+from safedrive.guards import check_finite, check_loss, collected, compute_losses
 from safedrive.loggers import make_logger
-from safedrive.metrics import batch_metrics
+from safedrive.metrics import LOSS_METRICS, batch_metrics
 from safedrive.models import make_actor, make_critic
 from safedrive.resources import capped_threads, cpu_budget
 from safedrive.runs import CHECKPOINT
 
 log = logging.getLogger(__name__)
-
-LOSS_METRICS = {
-    "loss_objective": "loss/objective",
-    "loss_critic": "loss/critic",
-    "loss_entropy": "loss/entropy",
-    "entropy": "loss/policy_entropy",
-    "kl_approx": "loss/kl_approx",
-    "clip_fraction": "loss/clip_fraction",
-}
 
 
 def seed_everything(seed: int) -> None:
@@ -104,54 +95,6 @@ def minibatches(data: TensorDictBase, size: int) -> Iterator[TensorDictBase]:
         yield data[index]
 
 
-def loss_parts(losses: TensorDictBase) -> str:
-    return ", ".join(f"{LOSS_METRICS[k]}={float(losses[k].detach()):.4g}" for k in LOSS_METRICS if k in losses)
-
-
-# torch's refusals to sample from a distribution whose parameters overflowed.
-NON_FINITE = re.compile(r"contains either `inf`, `nan`|found invalid values|\b(nan|inf)\b")
-
-
-def non_finite(error: Exception) -> NonFiniteError | None:
-    """``error`` as a non-finite error, if torch raised it because the policy's outputs are NaN or inf."""
-    first = str(error).strip().splitlines()[0] if str(error).strip() else ""
-    if isinstance(error, (RuntimeError, ValueError)) and NON_FINITE.search(first):
-        return NonFiniteError(f"the policy's outputs are not finite ({first})")
-    return None
-
-
-def compute_losses(loss_module: ClipPPOLoss, batch: TensorDictBase) -> TensorDictBase:
-    """The PPO losses; a policy whose outputs overflowed (torch refuses to sample it) is a non-finite error."""
-    try:
-        return loss_module(batch)
-    except (RuntimeError, ValueError) as error:
-        raise (non_finite(error) or error) from None
-
-
-def collected(collector: Collector | MultiSyncCollector) -> Iterator[TensorDictBase]:
-    """The collector's batches; a policy that samples from NaN or inf outputs is a non-finite error."""
-    batches = iter(collector)
-    while True:
-        try:
-            data = next(batches)
-        except StopIteration:
-            return
-        except (RuntimeError, ValueError) as error:
-            raise (non_finite(error) or error) from None
-        yield data
-
-
-def check_finite(loss_module: ClipPPOLoss, sample: TensorDictBase) -> None:
-    """After an update: finite parameters, and a finite loss on a sample (weights can be finite, outputs not)."""
-    broken = [name for name, p in loss_module.named_parameters() if not torch.isfinite(p).all()]
-    if broken:
-        raise NonFiniteError(f"the parameters {', '.join(broken[:3])} became non-finite")
-    with torch.no_grad():
-        losses = compute_losses(loss_module, sample)
-    if not all(torch.isfinite(losses[key]).all() for key in ("loss_objective", "loss_critic")):
-        raise NonFiniteError(f"after the update the PPO loss is not finite ({loss_parts(losses)})")
-
-
 def ppo_update(
     data: TensorDictBase,
     loss_module: ClipPPOLoss,
@@ -168,8 +111,7 @@ def ppo_update(
         for batch in minibatches(flat, ppo_cfg.minibatch_size):
             losses = compute_losses(loss_module, batch)
             loss = losses["loss_objective"] + losses["loss_critic"] + losses["loss_entropy"]
-            if not torch.isfinite(loss):
-                raise NonFiniteError(f"the PPO loss is {float(loss.detach())} ({loss_parts(losses)})")
+            check_loss(loss, losses)
             optimizer.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(loss_module.parameters(), ppo_cfg.max_grad_norm)
