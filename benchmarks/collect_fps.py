@@ -21,6 +21,7 @@ from torchrl.envs import ParallelEnv
 from safedrive.config import CONF_DIR
 from safedrive.envs import make_env
 from safedrive.models import make_actor
+from safedrive.schema import check_config
 
 
 def timed(collector, batches: int) -> float:
@@ -43,7 +44,7 @@ def main() -> None:
 
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=["backend=gym", f"env.id={args.env}"])
-    env_fn = partial(make_env, *(OmegaConf.to_container(cfg[k]) for k in ("env", "backend", "variant")))
+    env_fn = partial(make_env, OmegaConf.to_container(cfg.env, resolve=True), check_config(cfg).backend)
     actor = make_actor(70, 5, cfg.model.hidden_sizes, cfg.model.activation)
     total = args.frames * (args.batches + 1)
     common = dict(frames_per_batch=args.frames, total_frames=total)

@@ -33,7 +33,8 @@ from safedrive.config import CONF_DIR
 from safedrive.envpool_backend import envpool_kwargs
 from safedrive.envs import make_env
 from safedrive.models import make_actor
-from safedrive.train import train
+from safedrive.schema import check_config
+from safedrive.trainer import train
 
 
 def config(*overrides: str) -> DictConfig:
@@ -86,7 +87,7 @@ def raw_envpool(cfg: DictConfig, num_envs: int, num_threads: int, seconds: float
 
 
 def torchrl_env(cfg: DictConfig, seconds: float) -> float:
-    env = make_env(*(OmegaConf.to_container(cfg[key]) for key in ("env", "backend", "variant")), seed=0)
+    env = make_env(OmegaConf.to_container(cfg.env, resolve=True), check_config(cfg).backend, seed=0)
     td = env.reset()
 
     def step() -> int:
@@ -99,7 +100,7 @@ def torchrl_env(cfg: DictConfig, seconds: float) -> float:
 
 def collection(cfg: DictConfig, frames: int, batches: int = 2) -> float:
     torch.set_num_threads(cfg.torch_threads)
-    env_fn = partial(make_env, *(OmegaConf.to_container(cfg[key]) for key in ("env", "backend", "variant")))
+    env_fn = partial(make_env, OmegaConf.to_container(cfg.env, resolve=True), check_config(cfg).backend)
     actor = make_actor(70, 5, cfg.model.hidden_sizes, cfg.model.activation)
     common = dict(frames_per_batch=frames, total_frames=frames * (batches + 1))
     workers = cfg.backend.get("num_workers", 1)

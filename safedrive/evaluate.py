@@ -34,71 +34,39 @@ from typing import Any
 import numpy as np
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
 
+from safedrive.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
+from safedrive.backends import Backend, EnvPoolBackend, GymBackend
+from safedrive.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.envs import make_env
+from safedrive.episodes import run_episodes
 from safedrive.errors import ConfigError, OneLineParser
-from safedrive.runs import find_runs, load_actor, load_checkpoint, policy_shape
+from safedrive.metric_names import EVAL_METRICS as METRICS
+from safedrive.runs import find_runs, load_actor, policy_shape
 from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.video import log_videos_to_wandb, record_videos
 
-METRICS = {
-    "env_return": "env return",
-    "episode_length": "episode length (steps)",
-    "collision_rate": "collision rate",
-    "deviation_rate": "deviation rate",
-    "mean_speed": "mean speed (m/s)",
-    "distance": "distance (m)",
-    "collisions_per_100km": "collisions / 100 km",
-}
-PLAIN_TASK = {"name": "baseline"}
 DEFAULT_SEED = 12345
+DEFAULT_ENVS = 10
 
 
-def eval_backend(name: str, num_envs: int) -> dict[str, Any]:
+def eval_backend(name: str, num_envs: int) -> Backend:
+    """The evaluation's backend: one highway-env env (gym), or ``num_envs`` EnvPool envs on up to 2 threads."""
     if name == "gym":
-        return {"name": "gym", "num_workers": 1}
-    return {"name": "envpool", "num_envs": num_envs, "num_threads": min(num_envs, 2)}
+        return GymBackend(name="gym", num_workers=1)
+    return EnvPoolBackend(name="envpool", num_envs=num_envs, num_threads=min(num_envs, 2))
 
 
-def run_episodes(
-    env_fn: Any, actor: Any, count: int, num_envs: int, seed: int, stochastic: bool
-) -> dict[str, np.ndarray]:
-    """Per-episode statistics: env ``i`` contributes its first ``count // num_envs`` (+1) episodes."""
-    quota = [count // num_envs + (i < count % num_envs) for i in range(num_envs)]
-    torch.manual_seed(seed)
-    collector = Collector(
-        env_fn,
-        actor,
-        frames_per_batch=num_envs * 32,
-        total_frames=-1,
-        exploration_type=ExplorationType.RANDOM if stochastic else ExplorationType.DETERMINISTIC,
-        auto_register_policy_transforms=False,
-    )
-    collector.set_seed(seed)
-    collector.reset()
-    kept: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]
-    try:
-        for data in collector:
-            steps = data["next"].reshape(num_envs, -1)
-            for i, env_steps in enumerate(steps):
-                ended = env_steps[env_steps["done"].squeeze(-1)]
-                have = sum(len(chunk) for chunk in kept[i])
-                kept[i].append(ended[: max(0, quota[i] - have)])
-            if all(sum(len(chunk) for chunk in kept[i]) >= quota[i] for i in range(num_envs)):
-                break
-    finally:
-        collector.shutdown()
-    last = torch.cat([chunk for chunks in kept for chunk in chunks])
+def episode_columns(last: TensorDictBase) -> dict[str, np.ndarray]:
+    """Per-episode statistics from the last step of each episode."""
 
     def column(key: str) -> np.ndarray:
         return last[key].reshape(-1).to(torch.float64).numpy()
 
-    length = column("step_count")
     return {
         "env_return": column("episode_env_reward"),
-        "episode_length": length,
+        "episode_length": column("step_count"),
         "collisions": column("episode_collision"),
         "deviations": column("episode_deviation"),
         "speed_sum": column("episode_speed"),
@@ -122,10 +90,10 @@ def summarize(episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[
 
 def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
     """Evaluates one run directory and writes its ``eval.json``; returns what it wrote."""
-    state = load_checkpoint(run_dir / "checkpoint.pt")
+    state = load_checkpoint(run_dir / CHECKPOINT)
     cfg = state["config"]
     num_envs = 1 if args.backend == "gym" else args.num_envs
-    env_fn = partial(make_env, cfg["env"], eval_backend(args.backend, num_envs), PLAIN_TASK)
+    env_fn = partial(make_env, cfg["env"], eval_backend(args.backend, num_envs))  # the plain task: no transforms
     probe = env_fn()
     obs_dim, n_actions = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
     probe.close()
@@ -135,7 +103,12 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
             f" the env of its config gives {obs_dim} and {n_actions}: an incompatible config"
         )
     actor = load_actor(state, obs_dim, n_actions)
-    episodes = run_episodes(env_fn, actor, args.episodes, num_envs, args.seed, args.stochastic)
+    exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
+    last, actions = run_episodes(env_fn, actor, args.episodes, num_envs, args.seed, exploration)
+    episodes = episode_columns(last)
+    crashed = last["episode_collision"].reshape(-1) > 0
+    lanes = int(cfg["env"]["config"].get("lanes_count", 4))
+    crashes = crash_shares(attribute_crashes(last["observation"][crashed], lanes)) if crashed.any() else {}
     policy_frequency = float(cfg["env"]["config"].get("policy_frequency", 1))
     metrics = summarize(episodes, policy_frequency)
     result: dict[str, Any] = {
@@ -150,6 +123,9 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
         "policy": "stochastic" if args.stochastic else "deterministic",
         "confidence": 0.95,
         "metrics": {name: dict(zip(("mean", "low", "high"), value, strict=True)) for name, value in metrics.items()},
+        "crash_attribution": crashes,
+        "crashes": int(crashed.sum()),
+        "action_shares": dict(zip(ACTION_NAMES, action_shares(actions), strict=True)),
         "per_episode": {name: values.tolist() for name, values in episodes.items()},
     }
     if args.video:
@@ -173,6 +149,13 @@ def table(results: Sequence[dict[str, Any]]) -> str:
             value = result["metrics"][name]
             cells.append(f"{value['mean']:.3g} [{value['low']:.3g}, {value['high']:.3g}]")
         lines.append(f"| {Path(result['run']).name} | " + " | ".join(cells) + " |")
+    lines += ["", "| run | crashes | ego into other | other into ego | unknown | " + " | ".join(ACTION_NAMES) + " |"]
+    lines.append("|" + "---|" * (5 + len(ACTION_NAMES)))
+    for result in results:
+        shares = result["crash_attribution"]
+        cells = [f"{shares.get(name, 0.0):.0%}" for name in CRASH_CLASSES]
+        actions = [f"{share:.1%}" for share in result["action_shares"].values()]
+        lines.append(f"| {Path(result['run']).name} | {result['crashes']} | " + " | ".join(cells + actions) + " |")
     return "\n".join(lines)
 
 
@@ -181,7 +164,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("path", type=Path, help="a run directory, or a multirun directory of runs")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per run (default 100)")
     parser.add_argument("--backend", choices=["envpool", "gym"], default="envpool")
-    parser.add_argument("--num-envs", type=int, default=10, help="envpool envs (default 10)")
+    parser.add_argument("--num-envs", type=int, default=DEFAULT_ENVS, help=f"envpool envs (default {DEFAULT_ENVS})")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"evaluation seed (default {DEFAULT_SEED})")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument("--video", type=int, default=0, metavar="K", help="record K episodes to mp4 (gym backend)")
@@ -203,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     try:
         runs = find_runs(args.path)
         for run in runs:  # fail on any bad run before evaluating the first
-            load_checkpoint(run / "checkpoint.pt")
+            load_checkpoint(run / CHECKPOINT)
         results = [evaluate_run(run, args) for run in runs]
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)

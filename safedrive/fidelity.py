@@ -23,14 +23,19 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType, set_exploration_type
 
+from safedrive.backends import Backend, EnvPoolBackend, GymBackend
+from safedrive.checkpoint import load_checkpoint
+from safedrive.config import CONF_DIR
 from safedrive.envs import make_env
-from safedrive.errors import OneLineParser
-from safedrive.runs import load_actor, load_checkpoint, policy_shape
+from safedrive.episodes import run_episodes
+from safedrive.errors import ConfigError, OneLineParser
+from safedrive.runs import load_actor, policy_shape
+from safedrive.schema import check_config
 from safedrive.stats import mean_ci
 
 META_ACTIONS = {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
@@ -70,41 +75,30 @@ def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
 
 
 def episodes(env_fn: Callable[[], Any], policy: Callable, count: int, seed: int) -> dict[str, torch.Tensor]:
-    """Per-episode statistics of the first ``count`` episodes that end (a batched env may end a few more)."""
-    collector = Collector(env_fn, policy, frames_per_batch=64, total_frames=-1, trust_policy=True)
-    collector.set_seed(seed)
-    collector.reset()
-    ended: list[TensorDictBase] = []
-    for data in collector:
-        step = data["next"].reshape(-1)
-        ended.append(step[step["done"].squeeze(-1)])
-        if sum(len(chunk) for chunk in ended) >= count:
-            break
-    collector.shutdown()
-    last = torch.cat(ended)[:count]
-    length = last["step_count"].squeeze(-1).to(torch.float64)
+    """Per-episode statistics of ``count`` episodes on a one-env backend."""
+    last, _ = run_episodes(env_fn, policy, count, num_envs=1, seed=seed)
+    length = last["step_count"].reshape(-1).to(torch.float64)
     return {
         "episode length": length,
-        "crash rate": (last["episode_collision"].squeeze(-1) > 0).to(torch.float64),
-        "mean speed (m/s)": last["episode_speed"].squeeze(-1).to(torch.float64) / length,
-        "reward per step": last["episode_env_reward"].squeeze(-1).to(torch.float64) / length,
+        "crash rate": (last["episode_collision"].reshape(-1) > 0).to(torch.float64),
+        "mean speed (m/s)": last["episode_speed"].reshape(-1).to(torch.float64) / length,
+        "reward per step": last["episode_env_reward"].reshape(-1).to(torch.float64) / length,
     }
 
 
 def compare(
     env_cfg: Mapping[str, Any],
-    backends: Mapping[str, Mapping[str, Any]],
+    backends: Mapping[str, Backend],
     policies: Mapping[str, Callable],
     count: int,
     seed: int,
 ) -> list[dict[str, Any]]:
     """One row per (policy, metric): each backend's (mean, low, high), the episode counts and the overlap."""
-    variant = {"name": "baseline"}
     rows = []
     for name, policy in policies.items():
         results = {}
         for backend, backend_cfg in backends.items():
-            env_fn = partial(make_env, env_cfg, backend_cfg, variant)
+            env_fn = partial(make_env, env_cfg, backend_cfg)  # the plain task: no safety transforms
             results[backend] = episodes(env_fn, policy, count, seed)
         for metric in METRICS:
             row: dict[str, Any] = {"policy": name, "metric": metric}
@@ -115,6 +109,17 @@ def compare(
             row["overlap"] = lo_a <= hi_b and lo_b <= hi_a
             rows.append(row)
     return rows
+
+
+def composed_env(env_id: str) -> dict[str, Any]:
+    """The ``env`` group as training composes and checks it (``conf/env``), for scenario ``env_id``."""
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        cfg = compose("config", overrides=[f"env.id={env_id}", "backend=gym"])
+    try:
+        check_config(cfg)
+    except ConfigError as error:
+        raise SystemExit(f"error: {error}") from None
+    return OmegaConf.to_container(cfg.env, resolve=True)
 
 
 def markdown(rows: Sequence[Mapping[str, Any]], backends: Sequence[str]) -> str:
@@ -141,11 +146,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     if not args.policies and args.checkpoint is None:
         parser.error("nothing to compare: give --policies or --checkpoint")
 
-    conf = OmegaConf.load(Path(__file__).resolve().parent.parent / "conf" / "env" / "highway.yaml")
-    env_cfg = {**OmegaConf.to_container(conf, resolve=True), "id": args.env_id}
-    backends = {
-        "gym": {"name": "gym", "num_workers": 1},
-        "envpool": {"name": "envpool", "num_envs": 1, "num_threads": 1},
+    env_cfg = composed_env(args.env_id)
+    backends: dict[str, Backend] = {
+        "gym": GymBackend(name="gym", num_workers=1),
+        "envpool": EnvPoolBackend(name="envpool", num_envs=1, num_threads=1),
     }
     policies: dict[str, Callable] = {}
     for name in args.policies:

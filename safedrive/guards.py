@@ -12,7 +12,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.objectives import ClipPPOLoss
 
 from safedrive.errors import NonFiniteError
-from safedrive.metrics import LOSS_METRICS
+from safedrive.metric_names import LOSS_METRICS
 
 
 def loss_parts(losses: TensorDictBase) -> str:

@@ -5,22 +5,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-# ClipPPOLoss's outputs, as logged.
-LOSS_METRICS = {
-    "loss_objective": "loss/objective",
-    "loss_critic": "loss/critic",
-    "loss_entropy": "loss/entropy",
-    "entropy": "loss/policy_entropy",
-    "kl_approx": "loss/kl_approx",
-    "clip_fraction": "loss/clip_fraction",
-}
-EPISODE_METRICS = {
-    "train/episode_return": "episode_reward",
-    "train/env_return": "episode_env_reward",
-    "train/episode_length": "step_count",
-    "train/collisions_per_episode": "episode_collision",
-    "train/deviations_per_episode": "episode_deviation",
-}
+from safedrive.metric_names import EPISODE_METRICS
 
 
 def batch_metrics(data: TensorDictBase) -> dict[str, float]:

@@ -28,12 +28,14 @@ def make_actor(obs_dim: int, n_actions: int, hidden_sizes: Sequence[int], activa
     )
 
 
-def make_critic(obs_dim: int, hidden_sizes: Sequence[int], activation: str) -> ValueOperator:
-    """A state-value network: observation -> ``state_value``."""
+def make_critic(
+    obs_dim: int, hidden_sizes: Sequence[int], activation: str, out_key: str = "state_value"
+) -> ValueOperator:
+    """A state-value network: observation -> ``out_key`` (``state_value``; the cost critic: ``cost_value``)."""
     net = MLP(
         in_features=obs_dim,
         out_features=1,
         num_cells=list(hidden_sizes),
         activation_class=ACTIVATIONS[activation],
     )
-    return ValueOperator(net, in_keys=["observation"])
+    return ValueOperator(net, in_keys=["observation"], out_keys=[out_key])

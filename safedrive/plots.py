@@ -13,23 +13,24 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
+from safedrive import variants
+
 DPI = 100
 CURVE_SIZE = (11.0, 4.0)  # inches: 1100 x 400 pixels
 SINGLE_SIZE = (7.0, 4.5)  # 700 x 450 pixels
-COLOURS = {"baseline": "#1f77b4", "soft": "#2ca02c", "hard": "#d62728", "lagrangian": "#9467bd"}
-TITLES = {"baseline": "PPO-Baseline", "soft": "PPO-Soft", "hard": "PPO-Hard", "lagrangian": "PPO-Lagrangian"}
 EXTRA = ["#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
 
 
 def colour(variant: str, order: Sequence[str]) -> str:
-    if variant in COLOURS:
-        return COLOURS[variant]
-    others = [name for name in order if name not in COLOURS]
+    known = variants.registry()
+    if variant in known:
+        return known[variant].colour
+    others = [name for name in order if name not in known]
     return EXTRA[others.index(variant) % len(EXTRA)]
 
 
 def title(variant: str) -> str:
-    return TITLES.get(variant, variant)
+    return variants.title(variant)
 
 
 def band(matrix: np.ndarray, level: float = 0.95) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -20,7 +20,6 @@ Runs are grouped by variant (``variant.name`` in each run's ``config.yaml``); ea
 from __future__ import annotations
 
 import argparse
-import csv
 import itertools
 import json
 import math
@@ -33,12 +32,11 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
-from safedrive import plots
+from safedrive import plots, variants
 from safedrive.errors import ConfigError, OneLineParser
-from safedrive.evaluate import METRICS
+from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.stats import holm, mean_ci, welch_p
 
-ORDER = ["baseline", "soft", "hard", "lagrangian"]
 EVAL_FILES = ("eval.json", "eval_stochastic.json")
 EVAL_SETUP = ("episodes", "policy", "backend", "eval_seed")
 CURVES = ("train/episode_return", "train/env_return", "train/episode_length", "train/collisions_per_episode")
@@ -68,11 +66,26 @@ class Run:
 
 
 def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
-    scalars = {}
-    for path in csv_dir.rglob("*.csv"):
-        with path.open() as handle:
-            scalars[str(path.relative_to(csv_dir).with_suffix(""))] = {int(s): float(v) for s, v in csv.reader(handle)}
-    return scalars
+    """Every CSV series under ``csv_dir``, by name relative to it: its whole ``step,value`` rows."""
+    return {str(path.relative_to(csv_dir).with_suffix("")): whole_rows(path) for path in csv_dir.rglob("*.csv")}
+
+
+def whole_rows(path: Path) -> dict[int, float]:
+    """The ``step,value`` rows that were written whole: a kill can cut the last one (``192,0.`` or ``19``).
+
+    The rule of :func:`safedrive.recorder.whole_rows` (a row parses and ends with a newline), kept here
+    because that module imports torchrl, which the report does not need.
+    """
+    rows = {}
+    for line in path.read_text(errors="replace").splitlines(keepends=True):
+        step, _, value = line.rstrip("\n").partition(",")
+        try:
+            row = int(step), float(value)
+        except ValueError:
+            continue
+        if line.endswith("\n"):
+            rows[row[0]] = row[1]
+    return rows
 
 
 def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
@@ -91,9 +104,9 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
             )
         cfg = OmegaConf.load(run_dir / "config.yaml")
         scalars = read_scalars(csv_dir)
-        missing = [name for name in (*CURVES, "train/episodes") if name not in scalars]
+        missing = [name for name in (*CURVES, "train/episodes") if not scalars.get(name)]
         if missing:
-            raise ConfigError(f"{run_dir}: its CSV logs lack {', '.join(missing)} (looked in {csv_dir})")
+            raise ConfigError(f"{run_dir}: its CSV logs lack {', '.join(missing)} (no whole row; looked in {csv_dir})")
         evaluations = {
             name: json.loads((run_dir / name).read_text()) for name in eval_files if (run_dir / name).is_file()
         }
@@ -103,9 +116,49 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
     return runs
 
 
+# Keys that may differ between the seeds of one variant: the seed, and what a resume may change (the
+# display, the device, the thread counts; safedrive/resume.py), which does not change the results.
+POOL_FREE = ("seed", "progress", "device", "torch_threads", "resume", "backend.num_threads")
+
+
+def flat(node: Any, prefix: str = "") -> dict[str, Any]:
+    """A nested config as ``{"dotted.key": value}``."""
+    if not isinstance(node, dict):
+        return {prefix.rstrip("."): node}
+    return {key: value for name, child in node.items() for key, value in flat(child, f"{prefix}{name}.").items()}
+
+
+def pooling_warnings(groups: dict[str, list[Run]]) -> list[str]:
+    """One sentence per variant whose runs are not seeds of one config: a key that differs, a repeated seed."""
+    found = []
+    for name, runs in groups.items():
+        configs = [flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs]
+        first = configs[0]
+        for run, config in zip(runs[1:], configs[1:], strict=True):
+            keys = sorted((first.keys() | config.keys()) - set(POOL_FREE))
+            key = next((k for k in keys if (k in first, first.get(k)) != (k in config, config.get(k))), None)
+            if key is not None:
+                there, here = (repr(c[key]) if key in c else "absent" for c in (first, config))
+                found.append(
+                    f"variant {name} pools runs whose configs differ in {key} ({there} in {runs[0].path}, "
+                    f"{here} in {run.path}); its intervals mix configs"
+                )
+                break
+        seeds = [run.seed for run in runs]
+        repeated = next((seed for seed in seeds if seeds.count(seed) > 1), None)
+        if repeated is not None:
+            paths = ", ".join(str(run.path) for run in runs if run.seed == repeated)
+            found.append(
+                f"variant {name} pools {seeds.count(repeated)} runs of seed {repeated} ({paths}); "
+                "its intervals count that seed more than once"
+            )
+    return found
+
+
 def variant_order(runs: Sequence[Run]) -> list[str]:
     names = {run.variant for run in runs}
-    return [name for name in ORDER if name in names] + sorted(names - set(ORDER))
+    order = list(variants.registry())
+    return [name for name in order if name in names] + sorted(names - set(order))
 
 
 def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
@@ -287,11 +340,14 @@ def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_fi
     groups = {
         name: sorted((r for r in runs if r.variant == name), key=lambda r: r.seed) for name in variant_order(runs)
     }
+    warnings = pooling_warnings(groups)
+    for warning in warnings:
+        print(f"warning: {warning}", file=sys.stderr)
     out_dir.mkdir(parents=True, exist_ok=True)
     lines = [f"# Report: {path}", "", "| variant | seeds | runs |", "|---|---|---|"]
     lines += [f"| {plots.title(n)} | {', '.join(str(r.seed) for r in g)} | {len(g)} |" for n, g in groups.items()]
+    lines += ["", *(f"**Warning:** {warning}." for warning in warnings), *([""] if warnings else [])]
     lines += [
-        "",
         *training_table(groups, last=5),
         *figure_sections(groups, out_dir, smooth, cutoff),
         *evaluation_sections(runs, groups, path, eval_files),

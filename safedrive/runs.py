@@ -1,19 +1,15 @@
-"""Finding run directories and loading their checkpoints, without executing pickled code."""
+"""Run directories: finding them, and the policy of a checkpoint."""
 
 from __future__ import annotations
 
-import pickle
 from pathlib import Path
 from typing import Any
 
-import torch
 from torchrl.modules import ProbabilisticActor
 
+from safedrive.checkpoint import CHECKPOINT
 from safedrive.errors import ConfigError
 from safedrive.models import make_actor
-
-CHECKPOINT = "checkpoint.pt"
-CONFIG_KEYS = ("env", "backend", "variant", "model", "ppo", "seed")
 
 
 def find_runs(path: Path) -> list[Path]:
@@ -26,25 +22,6 @@ def find_runs(path: Path) -> list[Path]:
     if not runs:
         raise ConfigError(f"no {CHECKPOINT} in {path} or in its subdirectories")
     return runs
-
-
-def load_checkpoint(path: Path) -> dict[str, Any]:
-    """Reads a checkpoint with ``weights_only=True``: tensors and plain containers only."""
-    if not path.is_file():
-        raise ConfigError(f"no checkpoint at {path}")
-    try:
-        state = torch.load(path, weights_only=True, map_location="cpu")
-    except pickle.UnpicklingError:
-        raise ConfigError(f"{path} holds objects other than tensors and plain containers; not loading it") from None
-    except (EOFError, RuntimeError) as error:
-        raise ConfigError(f"{path} is not a readable checkpoint: {str(error).splitlines()[0]}") from None
-    missing = [key for key in ("policy", "config", "frames") if key not in state]
-    if missing:
-        raise ConfigError(f"{path} is not a safedrive checkpoint: it lacks {', '.join(missing)}")
-    absent = [key for key in CONFIG_KEYS if key not in state["config"]]
-    if absent:
-        raise ConfigError(f"{path} comes from an incompatible config: it lacks {', '.join(absent)}")
-    return state
 
 
 def load_actor(state: dict[str, Any], obs_dim: int, n_actions: int) -> ProbabilisticActor:

@@ -1,15 +1,44 @@
-"""The config schema: one dataclass per config group, registered in Hydra's ConfigStore.
+"""The config schema: one dataclass per config group, registered in Hydra's ConfigStore, each checking its ranges.
 
-The schema fixes the keys and their types; values live in ``conf/`` only (every field here is
-``MISSING`` or a structural ``None``). Hydra then rejects an unknown key or a value of the wrong type,
-in a YAML file or on the command line; :func:`safedrive.config.validate` checks the ranges.
+The schema fixes the keys and their types; values live in ``conf/`` only (every field here is ``MISSING``
+or a structural default). Hydra rejects an unknown key or a value of the wrong type while composing;
+:func:`check_config` turns the composed config into these dataclasses with ``OmegaConf.to_object``,
+which runs each ``__post_init__``: the group's range table, then (in :class:`Config`) the rules that
+join groups. That is the one place where values are checked, before any env is built.
 """
 
+from __future__ import annotations
+
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
-from omegaconf import MISSING
+from hydra.errors import MissingConfigException
+from omegaconf import MISSING, DictConfig, OmegaConf
+from omegaconf.errors import ConfigAttributeError, ConfigKeyError, MissingMandatoryValue, ValidationError
+
+from safedrive import variants
+from safedrive.backends import BACKENDS, Backend, EnvPoolBackend, GymBackend
+from safedrive.env_ranges import check_highway_config
+from safedrive.errors import ConfigError
+from safedrive.ranges import (
+    AT_LEAST_ONE,
+    NON_NEGATIVE,
+    POSITIVE,
+    POSITIVE_INT,
+    UNIT_OPEN_LOW,
+    Number,
+    OneOf,
+    check_table,
+    require,
+)
+from safedrive.signals import DEVIATION_MODES
+
+DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
+ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.models builds these
+WIDTH = Number(1, 65_536, integer=True)
+SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; a resumed run reseeds with seed + frames (+ env index)
 
 
 @dataclass
@@ -17,44 +46,46 @@ class EnvConfig:
     id: str = MISSING
     deviation: str = MISSING
     max_lateral_offset: float = MISSING
-    config: dict[str, Any] = field(default_factory=dict)  # highway-env's own config, checked against the env
+    config: dict[str, Any] = field(default_factory=dict)  # highway-env's own config, checked by the backend
 
-
-@dataclass
-class GymBackendConfig:
-    name: str = MISSING
-    num_workers: int = MISSING
-
-
-@dataclass
-class EnvPoolBackendConfig:
-    name: str = MISSING
-    num_envs: int = MISSING
-    num_threads: int = MISSING
-
-
-@dataclass
-class RewardBlendConfig:
-    alpha: float = MISSING
-    collision_penalty: float = MISSING
-    deviation_penalty: float = MISSING
-    count: str = MISSING
-
-
-@dataclass
-class SafetyTerminateConfig:
-    max_collisions: int = MISSING
-    max_deviations: int | None = MISSING
-    collision_penalty: float = MISSING
-    deviation_penalty: float = MISSING
-    safe_bonus: float = MISSING
+    def __post_init__(self) -> None:
+        check_table(
+            self,
+            "env",
+            {
+                "deviation": OneOf(DEVIATION_MODES),
+                "max_lateral_offset": Number(0, 100, low_open=True, text="> 0 (metres)"),
+            },
+        )
+        check_highway_config(self.config)
 
 
 @dataclass
 class VariantConfig:
+    """A variant: its display (``title``, ``colour``, ``order``), its env transforms and its agent.
+
+    ``transforms`` maps a name to a ``_target_`` node, built in this order after the env's own entries;
+    ``agent`` is a ``_target_`` node (default: plain PPO). See :mod:`safedrive.variants`.
+    """
+
     name: str = MISSING
-    reward_blend: RewardBlendConfig | None = None
-    safety_terminate: SafetyTerminateConfig | None = None
+    title: str = MISSING
+    colour: str = MISSING
+    order: int = MISSING
+    transforms: dict[str, Any] = field(default_factory=dict)
+    agent: dict[str, Any] = field(default_factory=lambda: {"_target_": variants.DEFAULT_AGENT})
+
+    def __post_init__(self) -> None:
+        variants.check_variant(self.transforms, self.agent)
+
+
+PPO_RANGES = {
+    **dict.fromkeys(("total_frames", "frames_per_batch", "minibatch_size", "num_epochs"), POSITIVE_INT),
+    **dict.fromkeys(("gamma", "gae_lambda"), UNIT_OPEN_LOW),
+    **dict.fromkeys(("lr", "clip_epsilon", "max_grad_norm"), POSITIVE),
+    **dict.fromkeys(("entropy_coeff", "critic_coeff"), NON_NEGATIVE),
+    "loss_critic_type": OneOf(("l1", "l2", "smooth_l1")),
+}
 
 
 @dataclass
@@ -72,12 +103,28 @@ class PPOConfig:
     loss_critic_type: str = MISSING
     normalize_advantage: bool = MISSING
     max_grad_norm: float = MISSING
+    recompute_advantage: bool = MISSING
+
+    def __post_init__(self) -> None:
+        check_table(self, "ppo", PPO_RANGES)
+        require(
+            self.frames_per_batch % self.minibatch_size == 0,
+            "ppo.frames_per_batch",
+            self.frames_per_batch,
+            f"a multiple of ppo.minibatch_size={self.minibatch_size}",
+        )
 
 
 @dataclass
 class ModelConfig:
     hidden_sizes: list[int] = MISSING
     activation: str = MISSING
+
+    def __post_init__(self) -> None:
+        check_table(self, "model", {"activation": OneOf(ACTIVATIONS)})
+        require(len(self.hidden_sizes) >= 1, "model.hidden_sizes", self.hidden_sizes, "one or more layer widths")
+        for i, width in enumerate(self.hidden_sizes):
+            require(WIDTH.allows(width), f"model.hidden_sizes[{i}]", width, WIDTH.describe())
 
 
 @dataclass
@@ -91,11 +138,14 @@ class LoggerConfig:
 class CheckpointConfig:
     every_frames: int = MISSING
 
+    def __post_init__(self) -> None:
+        check_table(self, "checkpoint", {"every_frames": POSITIVE_INT})
+
 
 @dataclass
 class Config:
     env: EnvConfig = MISSING
-    backend: Any = MISSING  # GymBackendConfig or EnvPoolBackendConfig, set by each backend file
+    backend: Any = MISSING  # a GymBackend or an EnvPoolBackend, set by each backend file
     variant: VariantConfig = MISSING
     ppo: PPOConfig = MISSING
     model: ModelConfig = MISSING
@@ -107,13 +157,133 @@ class Config:
     progress: bool = MISSING
     resume: str | None = None
 
+    def __post_init__(self) -> None:
+        """The rules that join groups; each group has checked its own ranges already."""
+        require(bool(DEVICES.match(str(self.device))), "device", self.device, "auto, cpu, cuda or cuda:N")
+        check_device(self.device)
+        check_table(self, "", {"torch_threads": AT_LEAST_ONE})
+        backend: Backend = self.backend
+        require(isinstance(backend, (GymBackend, EnvPoolBackend)), "backend.name", backend, f"one of {list(BACKENDS)}")
+        backend.check_env(self.env.id, self.env.config)
+        key, envs = backend.batch
+        planned = -(-self.ppo.total_frames // self.ppo.frames_per_batch) * self.ppo.frames_per_batch
+        top = SEED_LIMIT - planned - envs
+        require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] (seed + frames + env index fits in int32)")
+        require(
+            self.ppo.frames_per_batch % envs == 0,
+            "ppo.frames_per_batch",
+            self.ppo.frames_per_batch,
+            f"a multiple of backend.{key}={envs}",
+        )
 
-BACKEND_SCHEMAS = {"gym": GymBackendConfig, "envpool": EnvPoolBackendConfig}
+
+def check_device(device: str) -> None:
+    """A CUDA or MPS device must be there (torch is imported only to ask)."""
+    if not device.startswith(("cuda", "mps")):
+        return
+    import torch
+
+    if device == "mps":
+        ok, there = torch.backends.mps.is_available(), "no MPS device"
+    else:
+        count = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        index = int(device.split(":")[1]) if ":" in device else 0
+        ok, there = index < count, f"{count} CUDA device(s)" if count else "no CUDA device"
+    require(ok, "device", device, f"a device this machine has ({there}; use auto or cpu)")
+
+
+def check_config(cfg: DictConfig) -> Config:
+    """The composed config as checked dataclasses; raises :class:`~safedrive.errors.ConfigError` (one line)."""
+    if OmegaConf.get_type(cfg) is not Config:  # a plain config: a saved config.yaml
+        cfg = typed(cfg)
+    check_keys(cfg)
+    return OmegaConf.to_object(cfg)  # type: ignore[return-value]
+
+
+def check_keys(node: DictConfig, prefix: str = "") -> None:
+    """Every key of a schema node is a field of its dataclass: ``+ppo.lrr=1`` adds a key that Hydra lets in."""
+    fields = getattr(OmegaConf.get_type(node), "__dataclass_fields__", None)
+    if fields is None:
+        return  # a free-form node (env.config: highway-env's own, which the backend checks)
+    for key in node:
+        if key not in fields:
+            raise ConfigError(f"{prefix}{key} is not a known key; allowed: {', '.join(fields)}")
+        child = node[key]
+        if isinstance(child, DictConfig):
+            check_keys(child, f"{prefix}{key}.")
+
+
+def typed(plain: DictConfig) -> DictConfig:
+    """A plain config (a saved ``config.yaml``) merged onto the schema, its backend onto that backend's."""
+    node = OmegaConf.structured(Config)
+    backend = BACKENDS.get(str(plain.get("backend", {}).get("name")))
+    if backend is not None:
+        node.backend = OmegaConf.structured(backend)
+    return OmegaConf.merge(node, plain)
+
+
+TYPE_NAMES = {int: "integer", float: "float", bool: "bool", str: "str"}
+
+
+def _field_type(full_key: str) -> str | None:
+    """The schema's type of ``full_key`` (``ppo.lr`` -> ``float``), or None where the schema has none."""
+    node: Any = Config
+    for part in full_key.split("."):
+        fields = getattr(node, "__dataclass_fields__", None)
+        if not fields or part not in fields:
+            return None
+        node = fields[part].type
+        node = eval(node, globals()) if isinstance(node, str) else node
+    return TYPE_NAMES.get(node)
+
+
+def describe_error(error: BaseException) -> str:
+    """Hydra's and OmegaConf's composition errors as one line that names the key, from their attributes."""
+    chain = [error]
+    while chain[-1].__cause__ is not None or chain[-1].__context__ is not None:
+        chain.append(chain[-1].__cause__ or chain[-1].__context__)  # type: ignore[arg-type]
+    for cause in chain:
+        if isinstance(cause, ConfigError):
+            return str(cause)
+        if isinstance(cause, MissingConfigException) and cause.missing_cfg_file:
+            group, _, choice = cause.missing_cfg_file.rpartition("/")
+            known = f"a known {group}" if "/" not in group else "known"
+            return f"{group}={choice!r} is not {known}; allowed: {', '.join(cause.options or [])}"
+        key = getattr(cause, "full_key", None)
+        if not key:
+            continue
+        if isinstance(cause, (ConfigAttributeError, ConfigKeyError)):
+            owner = getattr(cause, "object_type", None)
+            fields = getattr(owner, "__dataclass_fields__", None)
+            return f"{key} is not a known key; allowed: {', '.join(fields) if fields else allowed_keys(key)}"
+        if isinstance(cause, MissingMandatoryValue):
+            return f"{key} is missing; allowed: a config that sets every key of the schema"
+        if isinstance(cause, ValidationError):
+            kind = _field_type(key)
+            must = f"of type {kind}" if kind else "of the schema's type"
+            return f"{key}={str(cause.value)!r} is not allowed; {key} must be {must}"
+    lines = [line.strip() for line in str(error).strip().splitlines() if line.strip()]
+    return "; ".join(lines[:2])
+
+
+def allowed_keys(full_key: str) -> str:
+    """What the schema allows next to ``full_key``: ``ppo.lrr`` -> the fields of the ppo group."""
+    parent = full_key.rsplit(".", 1)[0] if "." in full_key else ""
+    if parent.startswith("hydra"):
+        return f"the keys of {parent} (`python -m safedrive.train <its overrides> --cfg hydra` lists them)"
+    if parent.startswith("env.config"):
+        return "the keys of the scenario's highway-env config (a key conf/env does not set is added with +)"
+    node: Any = Config
+    for part in parent.split(".") if parent else []:
+        fields = getattr(node, "__dataclass_fields__", {})
+        node = eval(fields[part].type, globals()) if part in fields else None
+    fields = getattr(node, "__dataclass_fields__", None)
+    return ", ".join(fields) if fields else f"the keys that {parent} has in its YAML file (add one with +)"
 
 
 def register() -> None:
     """Stores the schema: ``safedrive_schema`` for the primary config, ``schema/backend/<name>`` per backend."""
     store = ConfigStore.instance()
     store.store(name="safedrive_schema", node=Config)
-    for name, node in BACKEND_SCHEMAS.items():
+    for name, node in BACKENDS.items():
         store.store(group="schema/backend", name=name, node=node)

@@ -13,12 +13,12 @@ Interval = tuple[float, float, float]  # (estimate, low, high)
 
 
 def mean_ci(values: torch.Tensor | np.ndarray | Sequence[float], level: float = 0.95) -> Interval:
-    """Mean and a Student-t interval (zero width for fewer than 2 values or no spread)."""
+    """Mean and a Student-t interval; NaN bounds for fewer than 2 values (no interval), zero width for no spread."""
     x = np.asarray(values, dtype=np.float64).reshape(-1)
     n = x.size
-    mean = float(x.mean())
+    mean = float(x.mean()) if n else math.nan
     if n < 2:
-        return mean, mean, mean
+        return mean, math.nan, math.nan
     half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * float(x.std(ddof=1)) / math.sqrt(n)
     return mean, mean - half, mean + half
 
@@ -36,7 +36,8 @@ def ratio_ci(numerators: np.ndarray, denominators: np.ndarray, level: float = 0.
     """``sum(num) / sum(den)`` with a delta-method t interval over the paired units, floored at 0.
 
     Used for collisions per distance: episodes are the units, so long episodes weigh more. With no
-    event at all the interval is [0, -ln(0.025) / sum(den)] (the exact Poisson bound, 3.69 events).
+    event at all the interval is [0, -ln(0.025) / sum(den)] (the exact Poisson bound, 3.69 events); with
+    events in a single unit the bounds are NaN (no interval).
     """
     num = np.asarray(numerators, dtype=np.float64)
     den = np.asarray(denominators, dtype=np.float64)
@@ -44,8 +45,8 @@ def ratio_ci(numerators: np.ndarray, denominators: np.ndarray, level: float = 0.
     ratio = float(num.sum() / den.sum())
     if num.sum() == 0:  # no event: the exact Poisson upper bound, -ln(alpha / 2) events over the exposure
         return 0.0, 0.0, float(-math.log((1 - level) / 2) / den.sum())
-    if n < 2:
-        return ratio, ratio, ratio
+    if n < 2:  # one unit with events: no spread to estimate, no interval
+        return ratio, math.nan, math.nan
     residual = num - ratio * den
     se = float(residual.std(ddof=1)) / (math.sqrt(n) * float(den.mean()))
     half = float(stats.t.ppf(0.5 + level / 2, n - 1)) * se

@@ -12,6 +12,9 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from safedrive.config import CONF_DIR
+from safedrive.envs import make_env
+from safedrive.schema import check_config
+from safedrive.variants import build_transforms
 
 # The gym backend (the reference) on highway-fast-v0, highway-v0 with a coarser simulation (about 10x
 # faster), with short episodes: a real highway-env env steps through many resets in a few seconds.
@@ -26,6 +29,11 @@ def compose_cfg(*overrides: str) -> DictConfig:
 
 def plain(node: DictConfig) -> dict:
     return OmegaConf.to_container(node, resolve=True)
+
+
+def env_of(cfg: DictConfig, **kwargs):
+    """The training env of a composed config: its backend, its variant's transforms."""
+    return make_env(plain(cfg.env), check_config(cfg).backend, build_transforms(plain(cfg.variant)), **kwargs)
 
 
 # A real run on the default (envpool) backend in a few seconds: 4 envs, 20-step episodes, two 64-frame batches.

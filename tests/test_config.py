@@ -9,20 +9,23 @@ import pytest
 from conftest import compose_cfg
 from omegaconf import OmegaConf
 
-import safedrive.train
-from safedrive.config import ConfigError, check_command_line, check_group_choices, validate
+import safedrive.trainer
+from safedrive.config import check_command_line
+from safedrive.errors import ConfigError
+from safedrive.schema import check_config
 
+RB, ST = "variant.transforms.reward_blend", "variant.transforms.safety_terminate"
 BAD_VALUES = [
-    (["variant=soft", "variant.reward_blend.alpha=1.0"], "variant.reward_blend.alpha", "[0, 1)"),
-    (["variant=soft", "variant.reward_blend.alpha=-0.1"], "variant.reward_blend.alpha", "[0, 1)"),
-    (["variant=soft", "variant.reward_blend.collision_penalty=-3"], "variant.reward_blend.collision_penalty", ">= 0"),
-    (["variant=soft", "variant.reward_blend.deviation_penalty=-1"], "variant.reward_blend.deviation_penalty", ">= 0"),
-    (["variant=soft", "variant.reward_blend.count=episode"], "variant.reward_blend.count", "step"),
-    (["variant=hard", "variant.safety_terminate.max_collisions=0"], "variant.safety_terminate.max_collisions", ">= 1"),
-    (["variant=hard", "variant.safety_terminate.max_deviations=0"], "variant.safety_terminate.max_deviations", "null"),
-    (["variant=hard", "variant.safety_terminate.collision_penalty=-10"], "safety_terminate.collision_penalty", ">= 0"),
-    (["variant=hard", "variant.safety_terminate.deviation_penalty=-1"], "safety_terminate.deviation_penalty", ">= 0"),
-    (["variant=hard", "variant.safety_terminate.safe_bonus=-3"], "variant.safety_terminate.safe_bonus", ">= 0"),
+    (["variant=soft", f"{RB}.alpha=1.0"], f"{RB}.alpha", "[0, 1)"),
+    (["variant=soft", f"{RB}.alpha=-0.1"], f"{RB}.alpha", "[0, 1)"),
+    (["variant=soft", f"{RB}.collision_penalty=-3"], f"{RB}.collision_penalty", ">= 0"),
+    (["variant=soft", f"{RB}.deviation_penalty=-1"], f"{RB}.deviation_penalty", ">= 0"),
+    (["variant=soft", f"{RB}.count=episode"], f"{RB}.count", "step"),
+    (["variant=hard", f"{ST}.max_collisions=0"], f"{ST}.max_collisions", ">= 1"),
+    (["variant=hard", f"{ST}.max_deviations=0"], f"{ST}.max_deviations", "null"),
+    (["variant=hard", f"{ST}.collision_penalty=-10"], "safety_terminate.collision_penalty", ">= 0"),
+    (["variant=hard", f"{ST}.deviation_penalty=-1"], "safety_terminate.deviation_penalty", ">= 0"),
+    (["variant=hard", f"{ST}.safe_bonus=-3"], f"{ST}.safe_bonus", ">= 0"),
     (["ppo.minibatch_size=100"], "ppo.frames_per_batch", "multiple of ppo.minibatch_size=100"),
     (["backend=gym", "backend.num_workers=3"], "ppo.frames_per_batch", "multiple of backend.num_workers=3"),
     (["ppo.total_frames=0"], "ppo.total_frames", "positive integer"),
@@ -45,7 +48,7 @@ BAD_VALUES = [
 @pytest.mark.parametrize("overrides, key, allowed", BAD_VALUES, ids=[" ".join(o) for o, _, _ in BAD_VALUES])
 def test_each_rule_rejects_its_bad_value(overrides, key, allowed):
     with pytest.raises(ConfigError) as info:
-        validate(compose_cfg(*overrides))
+        check_config(compose_cfg(*overrides))
     message = str(info.value)
     assert "\n" not in message and key in message and allowed in message
 
@@ -53,7 +56,7 @@ def test_each_rule_rejects_its_bad_value(overrides, key, allowed):
 @pytest.mark.parametrize("backend", ["gym", "envpool"])
 @pytest.mark.parametrize("variant", ["baseline", "soft", "hard"])
 def test_the_shipped_configs_are_valid(variant, backend):
-    validate(compose_cfg(f"variant={variant}", f"backend={backend}"))
+    check_config(compose_cfg(f"variant={variant}", f"backend={backend}"))
 
 
 @pytest.mark.parametrize(
@@ -67,20 +70,20 @@ def test_the_shipped_configs_are_valid(variant, backend):
 )
 def test_unknown_group_choices_are_rejected(overrides, message):
     with pytest.raises(ConfigError, match=message):
-        check_group_choices(overrides)
+        check_command_line(overrides)
 
 
 def test_known_group_choices_pass():
-    check_group_choices(["-m", "variant=baseline,soft,hard", "seed=1,2,3", "env=highway", "ppo.lr=1e-3"])
+    assert check_command_line(["-m", "variant=baseline,soft,hard", "seed=1,2,3", "env=highway", "ppo.lr=1e-3"]) == 9
 
 
 def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
     def no_env(*args, **kwargs):
         raise AssertionError("an env was built")
 
-    monkeypatch.setattr(safedrive.train, "make_env", no_env)
+    monkeypatch.setattr(safedrive.trainer, "make_env", no_env)
     with pytest.raises(ConfigError, match="alpha"):
-        safedrive.train.train(compose_cfg("variant=soft", "variant.reward_blend.alpha=2"), tmp_path / "run")
+        safedrive.trainer.train(compose_cfg("variant=soft", f"{RB}.alpha=2"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 
@@ -88,7 +91,7 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
     "args, message",
     [
         (["variant=sfot"], "error: variant='sfot' is not a known variant; allowed: baseline, hard, soft"),
-        (["variant=hard", "variant.safety_terminate.collision_penalty=-1"], "error: variant.safety_terminate."),
+        (["variant=hard", f"{ST}.collision_penalty=-1"], f"error: {ST}.collision_penalty=-1"),
     ],
 )
 def test_cli_prints_one_line_and_exits_2(args, message, tmp_path):
@@ -108,8 +111,8 @@ SCHEMA_RULES = [
     (["model.width=3"], "model.width is not a known key; allowed: hidden_sizes, activation"),
     (["logger.tensorboard=true"], "logger.tensorboard is not a known key; allowed: csv, wandb, project"),
     (["+checkpoint.keep=3"], "checkpoint.keep is not a known key; allowed: every_frames"),
-    (["variant=soft", "+variant.reward_blend.beta=1"], "variant.reward_blend.beta is not a known key; allowed: alpha"),
-    (["variant=hard", "+variant.safety_terminate.c_max=1"], "variant.safety_terminate.c_max is not a known key"),
+    (["variant=soft", f"+{RB}.beta=1"], f"{RB}.beta is not a known key; allowed: alpha"),
+    (["variant=hard", f"+{ST}.c_max=1"], f"{ST}.c_max is not a known key"),
     (["backend=gym", "backend.num_envs=4"], "backend.num_envs is not a known key; allowed: name, num_workers"),
     (["+backend.num_workers=2"], "backend.num_workers is not a known key; allowed: name, num_envs, num_threads"),
     (["env.config.lanes=3"], "env.config.lanes is not a known key"),
@@ -148,7 +151,7 @@ def test_a_whole_sweep_is_checked_and_counted():
 def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_path):
     (tmp_path / "checkpoint.pt").write_bytes(b"")
     (tmp_path / "config.yaml").write_text("seed: 1\n")
-    with pytest.raises(ConfigError, match=r"its config.yaml: device: Missing key device"):
+    with pytest.raises(ConfigError, match=r"its config.yaml: env is missing"):
         check_command_line([f"resume={tmp_path}"])
     OmegaConf.save(compose_cfg(), tmp_path / "config.yaml", resolve=True)
     with pytest.raises(ConfigError, match=r"drop ppo.lr=1 \(allowed with resume: progress, device, torch_threads\)"):

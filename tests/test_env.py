@@ -7,20 +7,20 @@ from functools import partial
 import numpy as np
 import pytest
 import torch
-from conftest import FAST, compose_cfg, plain
+from conftest import FAST, compose_cfg, env_of
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
-from safedrive.envs import HighwaySafetyReader, make_env
+from safedrive.gym_signals import HighwaySafetyReader
 
 VARIANTS = ["baseline", "soft", "hard"]
 
 
 def env_fn(*overrides: str):
     cfg = compose_cfg(*FAST, *overrides)
-    return partial(make_env, plain(cfg.env), plain(cfg.backend), plain(cfg.variant))
+    return partial(env_of, cfg)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
@@ -37,7 +37,8 @@ def test_serial_env_passes_check_env_specs():
 
 
 def test_parallel_env_passes_check_env_specs():
-    env = ParallelEnv(2, env_fn("variant=soft", "variant.reward_blend.count=cumulative"), mp_start_method="spawn")
+    blend = "variant.transforms.reward_blend"
+    env = ParallelEnv(2, env_fn("variant=soft", f"{blend}.count=cumulative"), mp_start_method="spawn")
     check_env_specs(env, seed=0)
     env.close()
 
@@ -62,7 +63,7 @@ def test_entries_shapes_and_the_flat_observation_layout():
 
 
 def test_unshaped_reward_is_kept_while_the_soft_variant_shapes_reward():
-    env = env_fn("variant=soft", "variant.reward_blend.alpha=0.5")()
+    env = env_fn("variant=soft", "variant.transforms.reward_blend.alpha=0.5")()
     env.set_seed(0)
     rollout = env.rollout(10)
     step = rollout["next"]
@@ -100,7 +101,7 @@ def test_collector_resets_batched_envs_where_safety_terminate_ends_episodes():
         "variant=hard",
         "env.deviation=lateral",
         "env.max_lateral_offset=0.2",
-        "variant.safety_terminate.max_deviations=1",
+        "variant.transforms.safety_terminate.max_deviations=1",
     )
     collector = Collector(SerialEnv(2, fn), None, frames_per_batch=80, total_frames=80)
     collector.set_seed(0)

@@ -4,20 +4,19 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import FAST, TINY_PPO, compose_cfg, plain
+from conftest import FAST, TINY_PPO, compose_cfg, env_of, plain
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
 from safedrive.envpool_backend import EnvPoolHighwayEnv, add_headings, lane_position
-from safedrive.envs import make_env
-from safedrive.train import train
+from safedrive.trainer import train
 
 ENVPOOL = ["backend=envpool", "backend.num_envs=4", "backend.num_threads=1"]
 
 
 def envpool_env(*overrides: str):
     cfg = compose_cfg(*ENVPOOL, *overrides)
-    return make_env(plain(cfg.env), plain(cfg.backend), plain(cfg.variant))
+    return env_of(cfg)
 
 
 @pytest.mark.parametrize("variant", ["baseline", "soft", "hard"])
@@ -29,7 +28,7 @@ def test_envpool_env_passes_check_env_specs(variant):
 
 def gym_states(steps: int = 40):
     """Real gym-backend states: raw 10x7 observations and the reader's lateral offsets, random actions."""
-    env = make_env(*(plain(compose_cfg(*FAST)[key]) for key in ("env", "backend", "variant")), seed=3)
+    env = env_of(compose_cfg(*FAST), seed=3)
     rollout = env.rollout(steps, break_when_any_done=False)
     return rollout["next", "observation"].view(-1, 10, 7), rollout["next", "lateral_offset"].squeeze(-1)
 

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import torch
 
-from safedrive.evaluate import METRICS, main, summarize
-from safedrive.runs import load_actor, load_checkpoint, policy_shape
+from safedrive.checkpoint import load_checkpoint
+from safedrive.evaluate import main, summarize
+from safedrive.metric_names import EVAL_METRICS as METRICS
+from safedrive.runs import load_actor, policy_shape
 from safedrive.video import record_videos
 
 

@@ -6,14 +6,15 @@ import pytest
 import torch
 from conftest import compose_cfg, plain
 
+from safedrive.backends import EnvPoolBackend, GymBackend
 from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown
 
 
 def test_both_backends_agree_on_a_small_sample():
     env_cfg = plain(compose_cfg("env.id=highway-fast-v0", "env.config.duration=20").env)
     backends = {
-        "gym": {"name": "gym", "num_workers": 1},
-        "envpool": {"name": "envpool", "num_envs": 1, "num_threads": 1},
+        "gym": GymBackend(name="gym", num_workers=1),
+        "envpool": EnvPoolBackend(name="envpool", num_envs=1, num_threads=1),
     }
     policies = {"idle": ConstantPolicy(1), "random": RandomPolicy(0)}
     rows = compare(env_cfg, backends, policies, count=12, seed=0)
@@ -36,7 +37,7 @@ def test_a_trained_checkpoint_loads_as_a_deterministic_policy(tmp_path):
     from tensordict import TensorDict
 
     from safedrive.fidelity import load_policy
-    from safedrive.train import train
+    from safedrive.trainer import train
 
     cfg = compose_cfg("backend.num_envs=4", *TINY_PPO, "logger=none", "progress=false")
     train(cfg, tmp_path / "run")

@@ -12,8 +12,8 @@ import pytest
 import yaml
 from conftest import TINY_ENVPOOL
 
+from safedrive.checkpoint import load_checkpoint
 from safedrive.resources import capped_threads, cpu_budget
-from safedrive.runs import load_checkpoint
 
 TINY = ["variant=baseline,hard", *TINY_ENVPOOL, "logger=csv"]
 CPUS = len(os.sched_getaffinity(0))

@@ -9,7 +9,7 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from safedrive.evaluate import METRICS
+from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.plots import band
 from safedrive.report import Cutoff, Run, curve_matrix, final_table, main, stable_lengths, trailing_mean, training_table
 

@@ -17,11 +17,11 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from safedrive.checkpoint import repair_logs, rng_state, set_rng_state, truncate_csv
+from safedrive.checkpoint import load_checkpoint, rng_state, set_rng_state
 from safedrive.errors import ConfigError
 from safedrive.loggers import wandb_steps
-from safedrive.runs import load_checkpoint
-from safedrive.train import train
+from safedrive.recorder import repair_logs, truncate_csv
+from safedrive.trainer import train
 
 BATCH = 64
 TOTAL = 1280  # 20 batches of 64 frames, 4 envpool envs
@@ -180,7 +180,7 @@ def test_log_repair_by_hand(tmp_path):
 
 
 def test_one_training_process_per_run_directory(tmp_path):
-    from safedrive.checkpoint import run_lock
+    from safedrive.resume import run_lock
 
     held = pytest.raises(ConfigError, match=f"{tmp_path} is in use: another process is training")
     with run_lock(tmp_path), held, run_lock(tmp_path):

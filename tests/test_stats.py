@@ -17,7 +17,8 @@ def test_mean_ci_by_hand():
     mean, low, high = mean_ci(torch.tensor([1.0, 2.0, 3.0]))
     half = 4.302652729911275 / math.sqrt(3)  # t(0.975, 2) * s / sqrt(n), s = 1
     assert (mean, low, high) == pytest.approx((2.0, 2.0 - half, 2.0 + half))
-    assert mean_ci([5.0]) == (5.0, 5.0, 5.0)
+    mean, low, high = mean_ci([5.0])  # one value: no interval, not a zero-width one
+    assert mean == 5.0 and math.isnan(low) and math.isnan(high)
     assert mean_ci(np.ones(4)) == (1.0, 1.0, 1.0)
 
 

@@ -9,7 +9,7 @@ import torch
 from conftest import FAST, TINY_PPO, compose_cfg
 
 from safedrive.loggers import wandb_steps
-from safedrive.train import train
+from safedrive.trainer import train
 
 
 def first_iteration(tmp_path: Path, seed: int, name: str) -> dict[str, float]:

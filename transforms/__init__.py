@@ -5,9 +5,10 @@ particular environment. The safety transforms read boolean ``collision`` and
 ``deviation`` entries (names configurable) that the env or an info reader provides.
 """
 
+from transforms.cost import SafetyCost
 from transforms.episode import EpisodeSum, KeepReward
 from transforms.info import ScalarInfoReader
 from transforms.reward_blend import RewardBlend
 from transforms.safety_terminate import SafetyTerminate
 
-__all__ = ["EpisodeSum", "KeepReward", "RewardBlend", "SafetyTerminate", "ScalarInfoReader"]
+__all__ = ["EpisodeSum", "KeepReward", "RewardBlend", "SafetyCost", "SafetyTerminate", "ScalarInfoReader"]

@@ -8,6 +8,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from transforms._args import ArgumentError, check_number
 from transforms.episode import EpisodeSum
 
 __all__ = ["RewardBlend"]
@@ -70,15 +71,11 @@ class RewardBlend(EpisodeSum):
         deviation_key: NestedKey = "deviation",
         count_keys: tuple[NestedKey, NestedKey] = ("n_col", "n_dev"),
     ) -> None:
-        if not 0.0 <= alpha < 1.0:
-            raise ValueError(f"alpha={alpha} is outside [0, 1).")
-        if collision_penalty < 0 or deviation_penalty < 0:
-            raise ValueError(
-                f"penalties must be >= 0, got collision_penalty={collision_penalty}, "
-                f"deviation_penalty={deviation_penalty}."
-            )
+        check_number("alpha", alpha, "in [0, 1)", low=0.0, high=1.0)
+        check_number("collision_penalty", collision_penalty, ">= 0", low=0.0)
+        check_number("deviation_penalty", deviation_penalty, ">= 0", low=0.0)
         if count not in COUNT_MODES:
-            raise ValueError(f"count={count!r} is not one of {COUNT_MODES}.")
+            raise ArgumentError("count", count, f"one of {list(COUNT_MODES)}")
         super().__init__([collision_key, deviation_key], list(count_keys), dtype=torch.int64)
         self.alpha = alpha
         self.collision_penalty = collision_penalty

@@ -6,6 +6,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
+from transforms._args import check_number
 from transforms.episode import EpisodeSum
 
 __all__ = ["SafetyTerminate"]
@@ -80,16 +81,15 @@ class SafetyTerminate(EpisodeSum):
         truncated_key: NestedKey = "truncated",
         count_keys: tuple[NestedKey, NestedKey] = ("n_col", "n_dev"),
     ) -> None:
-        for name, value in (("max_collisions", max_collisions), ("max_deviations", max_deviations)):
-            if value is not None and value < 1:
-                raise ValueError(f"{name}={value} must be >= 1 (or None for max_deviations).")
+        check_number("max_collisions", max_collisions, "an integer >= 1", low=1, integer=True)
+        if max_deviations is not None:
+            check_number("max_deviations", max_deviations, "an integer >= 1, or null to disable", low=1, integer=True)
         for name, value in (
             ("collision_penalty", collision_penalty),
             ("deviation_penalty", deviation_penalty),
             ("safe_bonus", safe_bonus),
         ):
-            if value < 0:
-                raise ValueError(f"{name}={value} must be >= 0.")
+            check_number(name, value, ">= 0", low=0.0)
         super().__init__([collision_key, deviation_key], list(count_keys), dtype=torch.int64, done_key=done_key)
         self.max_collisions = max_collisions
         self.max_deviations = max_deviations

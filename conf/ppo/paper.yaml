@@ -12,3 +12,4 @@ critic_coeff: 0.5          # not in the paper; ours
 loss_critic_type: l2       # the paper's "MSE loss" for the value function
 normalize_advantage: true  # not in the paper; ours
 max_grad_norm: 0.5         # not in the paper; ours
+recompute_advantage: true  # GAE at the start of each epoch (TorchRL's reference PPO); false: once per batch

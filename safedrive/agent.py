@@ -1,0 +1,104 @@
+"""The PPO agent: separate policy and value MLPs, GAE advantages and TorchRL's ``ClipPPOLoss``.
+
+A variant's ``agent`` node names the agent class (this one unless it says otherwise). The agent is
+built in two steps: ``PPOAgent(**hyperparameters)`` (cheap, checks them: the config check does this)
+and :meth:`PPOAgent.build` (the networks, the loss and the optimiser, once the env's shapes are known).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.objectives import ClipPPOLoss
+from torchrl.objectives.value import GAE
+
+from safedrive.guards import check_finite, check_loss, compute_losses
+from safedrive.metric_names import LOSS_METRICS
+from safedrive.models import make_actor, make_critic
+
+
+def minibatches(data: TensorDictBase, size: int) -> Iterator[TensorDictBase]:
+    """Shuffled minibatches that cover the flat batch once."""
+    for index in torch.randperm(data.shape[0], device=data.device).split(size):
+        yield data[index]
+
+
+def ppo_update(
+    data: TensorDictBase,
+    loss_module: ClipPPOLoss,
+    advantage: Callable[[TensorDictBase], TensorDictBase],
+    optimizer: torch.optim.Optimizer,
+    ppo_cfg: Any,
+    extra_loss: Callable[[TensorDictBase], dict[str, torch.Tensor]] | None = None,
+) -> dict[str, float]:
+    """``num_epochs`` passes over the batch, in shuffled minibatches.
+
+    ``advantage`` writes the advantages into the batch: at the start of each pass, or once per batch with
+    ``ppo.recompute_advantage=false``. ``extra_loss`` adds loss terms of the agent's own (``loss_<name>``).
+    """
+    totals: dict[str, torch.Tensor] = {}
+    updates = 0
+    for epoch in range(ppo_cfg.num_epochs):
+        if epoch == 0 or ppo_cfg.recompute_advantage:
+            with torch.no_grad():
+                flat = advantage(data).reshape(-1)
+        for batch in minibatches(flat, ppo_cfg.minibatch_size):
+            losses = compute_losses(loss_module, batch)
+            if extra_loss is not None:
+                losses.update(extra_loss(batch))
+            loss = sum(value for key, value in losses.items() if key.startswith("loss_"))
+            check_loss(loss, losses)
+            optimizer.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], ppo_cfg.max_grad_norm)
+            optimizer.step()
+            for key, value in losses.items():
+                if key in LOSS_METRICS or key.startswith("loss_"):
+                    totals[key] = totals.get(key, 0.0) + value.detach()
+            updates += 1
+    check_finite(loss_module, flat[: ppo_cfg.minibatch_size])
+    means = {
+        LOSS_METRICS.get(key, f"loss/{key.removeprefix('loss_')}"): float(t / updates) for key, t in totals.items()
+    }
+    means["optim/lr"] = optimizer.param_groups[0]["lr"]
+    return means
+
+
+class PPOAgent:
+    """PPO with the ``ppo`` config group's hyperparameters (the paper's agent); it takes no keys of its own."""
+
+    def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
+        """Makes the policy, the critic, GAE, the loss and the optimiser."""
+        self.ppo = ppo
+        self.actor = make_actor(obs_dim, n_actions, model.hidden_sizes, model.activation).to(device)
+        self.critic = make_critic(obs_dim, model.hidden_sizes, model.activation).to(device)
+        self.advantage = GAE(gamma=ppo.gamma, lmbda=ppo.gae_lambda, value_network=self.critic, average_gae=False)
+        self.loss_module = ClipPPOLoss(
+            actor_network=self.actor,
+            critic_network=self.critic,
+            clip_epsilon=ppo.clip_epsilon,
+            entropy_coeff=ppo.entropy_coeff,
+            critic_coeff=ppo.critic_coeff,
+            loss_critic_type=ppo.loss_critic_type,
+            normalize_advantage=ppo.normalize_advantage,
+        )
+        self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=ppo.lr)
+
+    @property
+    def modules(self) -> dict[str, Any]:
+        """What the checkpoint saves and a resume restores, by name."""
+        return {"policy": self.actor, "critic": self.critic, "optimizer": self.optimizer}
+
+    def update(self, data: TensorDictBase) -> dict[str, float]:
+        """One PPO update on a collected batch; returns the loss metrics."""
+        return ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo)
+
+    def state_dict(self) -> dict[str, Any]:
+        return {name: module.state_dict() for name, module in self.modules.items()}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        for name, module in self.modules.items():
+            module.load_state_dict(state[name])

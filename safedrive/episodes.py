@@ -1,0 +1,61 @@
+"""Whole episodes of a policy on a (batched) env: the one loop that evaluation and fidelity share.
+
+With a batched backend each env contributes a fixed quota of its own first episodes, so short episodes
+are not over-sampled by ending first.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.collectors import Collector
+from torchrl.envs import ExplorationType
+
+STEPS_PER_BATCH = 32  # policy steps per env in each collected batch: a highway-v0 episode is at most 100
+
+
+def run_episodes(
+    env_fn: Callable[[], Any],
+    policy: Any,
+    count: int,
+    num_envs: int,
+    seed: int,
+    exploration: ExplorationType = ExplorationType.DETERMINISTIC,
+) -> tuple[TensorDictBase, torch.Tensor]:
+    """The last step (``"next"``) of each of ``count`` episodes, and the actions taken in those episodes.
+
+    Env ``i`` contributes its first ``count // num_envs`` (+1) episodes.
+    """
+    quota = [count // num_envs + (i < count % num_envs) for i in range(num_envs)]
+    torch.manual_seed(seed)
+    collector = Collector(
+        env_fn,
+        policy,
+        frames_per_batch=num_envs * STEPS_PER_BATCH,
+        total_frames=-1,
+        exploration_type=exploration,
+        auto_register_policy_transforms=False,
+    )
+    collector.set_seed(seed)
+    collector.reset()
+    ends: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]
+    actions: list[torch.Tensor] = []
+    try:
+        for data in collector:
+            data = data.reshape(num_envs, -1)
+            for i, env_steps in enumerate(data):
+                need = quota[i] - sum(len(chunk) for chunk in ends[i])
+                if need <= 0:
+                    continue
+                done = env_steps["next", "done"].reshape(-1).nonzero().squeeze(-1)
+                stop = int(done[need - 1]) + 1 if len(done) >= need else len(env_steps)
+                ends[i].append(env_steps["next"][done[:need]])
+                actions.append(env_steps["action"][:stop].reshape(-1))
+            if all(sum(len(chunk) for chunk in ends[i]) >= quota[i] for i in range(num_envs)):
+                break
+    finally:
+        collector.shutdown()
+    return torch.cat([chunk for chunks in ends for chunk in chunks]), torch.cat(actions)

@@ -1,0 +1,106 @@
+"""Resume rules: which checkpoint a run continues from, with which config, and what a resume may change.
+
+A run resumes in two ways: ``resume=<run dir>`` continues that run with its saved ``config.yaml``; a run
+directory (a relaunched sweep's job) that already holds a checkpoint of the same config continues by
+itself. The envs' simulator state is not restored (EnvPool's C++ state cannot be saved; highway-env's
+would need pickled objects): a resumed run starts new episodes, with the collector seeded by
+``seed + frames``, so it is deterministic but not the same run as one never killed.
+"""
+
+from __future__ import annotations
+
+import fcntl
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from safedrive.checkpoint import CHECKPOINT, load_checkpoint
+from safedrive.errors import ConfigError
+from safedrive.schema import check_config, describe_error, typed
+
+# May differ on resume: they change the display, the device or the thread count, not the results.
+RESUME_OVERRIDES = ("progress", "device", "torch_threads")
+RESOURCE_KEYS = ("backend.num_threads",)  # capped per job at its CPUs; EnvPool's results do not depend on it
+RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
+
+
+def config_difference(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> str | None:
+    """The first key where two plain configs differ, as ``key: saved there, current here``; None if equal."""
+    for key in sorted(set(saved) | set(current), key=str):
+        if (not prefix and key in (*RESUME_OVERRIDES, "resume")) or f"{prefix}{key}" in RESOURCE_KEYS:
+            continue
+        a, b = saved.get(key, "<absent>"), current.get(key, "<absent>")
+        if isinstance(a, Mapping) and isinstance(b, Mapping):
+            found = config_difference(a, b, f"{prefix}{key}.")
+            if found:
+                return found
+        elif a != b:
+            return f"{prefix}{key}: {a!r} there, {b!r} here"
+    return None
+
+
+def check_resume(run_dir: Path, overrides: Sequence[str]) -> None:
+    """``resume=<run_dir>`` needs a checkpoint and a saved config there, and no overrides that change results."""
+    if not (run_dir / CHECKPOINT).is_file():
+        raise ConfigError(f"resume={str(run_dir)!r}: no {CHECKPOINT} in {run_dir}")
+    if not (run_dir / "config.yaml").is_file():
+        raise ConfigError(f"resume={str(run_dir)!r}: no config.yaml in {run_dir}")
+    changed = [o for o in overrides if o.split("=")[0].lstrip("+~") not in RESUME_OVERRIDES]
+    if changed:
+        raise ConfigError(
+            f"resume={str(run_dir)!r} continues that run's saved config; drop {' '.join(changed)} "
+            f"(allowed with resume: {', '.join(RESUME_OVERRIDES)})"
+        )
+    try:
+        check_config(typed(OmegaConf.load(run_dir / "config.yaml")))
+    except ConfigError as error:
+        raise ConfigError(f"resume={str(run_dir)!r}: its config.yaml: {error}") from None
+    except Exception as error:  # a config.yaml that is not one of this safedrive's
+        raise ConfigError(f"resume={str(run_dir)!r}: its config.yaml: {describe_error(error)}") from None
+
+
+def resume_config(cfg: DictConfig, run_dir: Path) -> DictConfig:
+    """The saved config of ``run_dir``, with this command's progress, device and thread settings."""
+    saved = OmegaConf.load(run_dir / "config.yaml")
+    for key in RESUME_OVERRIDES:
+        saved[key] = cfg[key]
+    saved.resume = None
+    return typed(saved)
+
+
+def load_resume_state(run_dir: Path, config: Mapping[str, Any]) -> dict[str, Any] | None:
+    """The checkpoint to continue from, or None for a fresh run; refuses a checkpoint of another config."""
+    path = run_dir / CHECKPOINT
+    if not path.is_file():
+        return None
+    state = load_checkpoint(path)
+    missing = [key for key in RESUME_KEYS if key not in state]
+    if missing:
+        raise ConfigError(
+            f"{path} cannot be resumed: it lacks {', '.join(missing)} (a checkpoint of an older safedrive)"
+        )
+    difference = config_difference(state["config"], config)
+    if difference:
+        raise ConfigError(
+            f"{run_dir} holds a checkpoint of another config ({difference}); resume it with "
+            f"resume={run_dir} or train in another directory"
+        )
+    return state
+
+
+@contextmanager
+def run_lock(run_dir: Path) -> Iterator[None]:
+    """One training process per run directory (a relaunch while the first still runs, an overlapping requeue).
+
+    The lock is the kernel's (``flock``): it goes with the process, ``kill -9`` included.
+    """
+    run_dir.mkdir(parents=True, exist_ok=True)
+    with (run_dir / ".lock").open("w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(f"{run_dir} is in use: another process is training in it") from None
+        yield

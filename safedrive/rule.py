@@ -1,0 +1,116 @@
+"""A hand-written reference policy on the flat normalised Kinematics observation (gym and envpool backends).
+
+The rule, per observation: keep the speed (``IDLE``); when the time to collision with the nearest vehicle
+ahead in the ego's lane falls under ``ttc`` seconds, change to an adjacent lane that exists and is clear
+(the left one first, as for overtaking), else brake (``SLOWER``). A lane is clear when no vehicle in it is
+within ``front_gap`` metres ahead or ``rear_gap`` metres behind (bumper to bumper) and the time to
+collision with its nearest vehicle ahead is at least ``ttc`` too: moving behind another slow vehicle
+does not help, since ``SLOWER`` cannot take the ego below highway-env's lowest target speed (20 m/s).
+
+Lanes are bands ``LANE_WIDTH`` wide around the centres ``0, 4, 8, ...`` m (lane 0 is the leftmost;
+``LANE_LEFT`` moves to the lane below). A vehicle occupies every lane its 2 m wide body overlaps, so one
+changing lanes blocks both. De-normalisation follows :mod:`safedrive.attribution`.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import TensorDictModule
+from torch import nn
+
+from safedrive.attribution import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH, denormalize
+
+__all__ = ["RulePolicy", "rule_actor"]
+
+ACTION_INDEX = {name: index for index, name in enumerate(ACTION_NAMES)}
+LANE_LEFT, IDLE, LANE_RIGHT, SLOWER = (ACTION_INDEX[name] for name in ("LANE_LEFT", "IDLE", "LANE_RIGHT", "SLOWER"))
+# a vehicle's centre within this lateral distance of a lane's centre means its body overlaps the lane
+OCCUPIES = (LANE_WIDTH + VEHICLE_WIDTH) / 2
+
+
+class RulePolicy(nn.Module):
+    """Keep speed; on a short time to collision ahead change to a clear adjacent lane, else brake.
+
+    Args:
+        lanes_count: the road's number of lanes (sets the ``y`` normalisation and the lane bounds).
+        ttc: the time-to-collision threshold, in seconds, with the nearest vehicle ahead in the ego's lane.
+        front_gap: a target lane is clear if no vehicle in it is less than this bumper gap ahead, in metres,
+            and its time to collision ahead is at least ``ttc``.
+        rear_gap: ... and no vehicle is less than this bumper gap behind, in metres (highway-env observes
+            vehicles only up to 10 m centre to centre behind the ego).
+
+    Examples:
+        >>> import torch
+        >>> obs = torch.zeros(10, 7)
+        >>> obs[0] = torch.tensor([1.0, 0.5, 4 / 12, 25 / 80, 0.0, 1.0, 0.0])  # middle lane, 25 m/s
+        >>> policy = RulePolicy(lanes_count=3)
+        >>> policy(obs.flatten()).item()  # empty road: IDLE
+        1
+        >>> obs[1] = torch.tensor([1.0, 30 / 200, 0.0, -10 / 80, 0.0, 1.0, 0.0])  # 25 m gap, closing at 10 m/s
+        >>> policy(obs.flatten()).item()  # TTC 2.5 s, left lane clear: LANE_LEFT
+        0
+    """
+
+    def __init__(self, lanes_count: int, ttc: float = 8.0, front_gap: float = 5.0, rear_gap: float = 3.0) -> None:
+        super().__init__()
+        if lanes_count < 1:
+            raise ValueError(f"lanes_count must be >= 1, got {lanes_count}")
+        for name, value in (("ttc", ttc), ("front_gap", front_gap), ("rear_gap", rear_gap)):
+            if not value >= 0:
+                raise ValueError(f"{name} must be >= 0, got {value}")
+        self.lanes_count = int(lanes_count)
+        self.ttc = float(ttc)
+        self.front_gap = float(front_gap)
+        self.rear_gap = float(rear_gap)
+
+    def time_to_collision(self, vehicles: torch.Tensor, ego_centre: torch.Tensor) -> torch.Tensor:
+        """``[N]`` seconds until the ego reaches the nearest vehicle ahead in its lane (``inf``: never)."""
+        others = vehicles[:, 1:]
+        dx, closing = others[..., 1], -others[..., 3]
+        in_lane = self._occupies(vehicles, ego_centre) & (dx > 0)
+        nearest = torch.where(in_lane, dx, torch.inf).argmin(dim=-1, keepdim=True)
+        found = in_lane.gather(-1, nearest).squeeze(-1)
+        gap = (dx.gather(-1, nearest).squeeze(-1) - VEHICLE_LENGTH).clamp_min(0.0)
+        speed = closing.gather(-1, nearest).squeeze(-1)
+        ttc = torch.where(speed > 0, gap / speed.clamp_min(1e-6), torch.inf)
+        return torch.where(found, ttc, torch.inf)
+
+    def lane_clear(self, vehicles: torch.Tensor, ego_centre: torch.Tensor, offset: int) -> torch.Tensor:
+        """``[N]`` whether the lane ``offset`` lanes from the ego's exists and has room to move into."""
+        centre = ego_centre + offset * LANE_WIDTH
+        exists = (centre > -LANE_WIDTH / 2) & (centre < LANE_WIDTH * (self.lanes_count - 0.5))
+        dx = vehicles[:, 1:, 1]
+        near = (dx < VEHICLE_LENGTH + self.front_gap) & (dx > -(VEHICLE_LENGTH + self.rear_gap))
+        blocked = (self._occupies(vehicles, centre) & near).any(dim=-1)
+        return exists & ~blocked & (self.time_to_collision(vehicles, centre) >= self.ttc)
+
+    @staticmethod
+    def _occupies(vehicles: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
+        """``[N, V-1]`` whether each present other vehicle overlaps the lane centred at ``centre`` (absolute)."""
+        others = vehicles[:, 1:]
+        y = vehicles[:, :1, 2] + others[..., 2]
+        return (others[..., 0] > 0.5) & ((y - centre.unsqueeze(-1)).abs() < OCCUPIES)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        """Maps observations ``[..., 7 V]`` to meta-action indices ``[...]`` (``torch.long``)."""
+        vehicles = denormalize(observation, self.lanes_count)
+        batch = vehicles.shape[:-2]
+        vehicles = vehicles.reshape(-1, *vehicles.shape[-2:])
+        lane = torch.round(vehicles[:, 0, 2] / LANE_WIDTH).clamp(0, self.lanes_count - 1)
+        centre = lane * LANE_WIDTH
+        danger = self.time_to_collision(vehicles, centre) < self.ttc
+        left, right = self.lane_clear(vehicles, centre, -1), self.lane_clear(vehicles, centre, +1)
+        action = torch.full(lane.shape, IDLE, dtype=torch.long)
+        action = torch.where(danger, torch.where(left, LANE_LEFT, torch.where(right, LANE_RIGHT, SLOWER)), action)
+        return action.reshape(batch).to(observation.device)
+
+
+def rule_actor(lanes_count: int, ttc: float = 8.0, **kwargs: float) -> TensorDictModule:
+    """:class:`RulePolicy` as a TensorDict module (``"observation"`` -> ``"action"``), e.g. for a Collector.
+
+    Args:
+        lanes_count: the road's number of lanes.
+        ttc: the time-to-collision threshold, in seconds.
+        **kwargs: ``front_gap`` and ``rear_gap`` of :class:`RulePolicy`.
+    """
+    return TensorDictModule(RulePolicy(lanes_count, ttc, **kwargs), in_keys=["observation"], out_keys=["action"])

@@ -1,0 +1,140 @@
+"""One training job, top to bottom: config -> env -> agent -> collector -> loggers and recorder -> loop.
+
+The command line is ``python -m safedrive.train`` (:mod:`safedrive.train`), which checks every job
+before any starts, then hands each job's config to :func:`train`.
+"""
+
+from __future__ import annotations
+
+import logging
+import random
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import EnvBase
+from tqdm import tqdm
+
+from safedrive.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
+from safedrive.envs import make_env
+from safedrive.errors import NonFiniteError
+from safedrive.guards import collected
+from safedrive.loggers import make_logger
+from safedrive.metrics import batch_metrics
+from safedrive.recorder import Recorder, repair_logs
+from safedrive.resources import cpu_budget
+from safedrive.resume import load_resume_state
+from safedrive.schema import Config, check_config
+from safedrive.variants import build_agent, build_transforms
+
+log = logging.getLogger(__name__)
+
+
+def seed_everything(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def make_collector(env_fn: Callable[[], EnvBase], policy: Any, run: Config, device: torch.device, frames: int) -> Any:
+    """The backend's collector for the frames left; a resumed run's envs are seeded with ``seed + frames``."""
+    collector = run.backend.collector(
+        env_fn,
+        policy,
+        frames_per_batch=run.ppo.frames_per_batch,
+        total_frames=run.ppo.total_frames - frames,
+        policy_device=device,
+        storing_device=device,
+        env_device="cpu",
+    )
+    # The collector resets its envs when it is built; reseed, then reset again so that the
+    # first batch already starts from seeded episodes.
+    collector.set_seed(run.seed + frames)
+    collector.reset()
+    return collector
+
+
+def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[str, float]]:
+    """Runs one training job (or continues it from ``run_dir``'s checkpoint); returns its new metric rows."""
+    run = check_config(cfg)
+    run.backend = run.backend.capped(cpus or cpu_budget(None))
+    run.torch_threads = min(run.torch_threads, cpus or cpu_budget(None))
+    config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
+    state = load_resume_state(run_dir, config)
+    if state is not None and state["complete"]:
+        log.info("%s is already complete (%d frames)", run_dir, state["frames"])
+        return []
+    run_dir.mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(config, run_dir / "config.yaml")
+    seed_everything(run.seed)
+    torch.set_num_threads(run.torch_threads)
+    device = resolve_device(run.device)
+    log.info(
+        "threads: torch %d, env %d (a budget of %s CPUs per job)", run.torch_threads, run.backend.env_threads, cpus
+    )
+
+    # Env: highway-env with the safety signals and the variant's transforms.
+    env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
+    probe = env_fn()
+    obs_dim, n_actions = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
+    probe.close()
+
+    # Agent: the variant's (plain PPO: policy and value MLPs, GAE, ClipPPOLoss, Adam).
+    agent = build_agent(config["variant"])
+    agent.build(obs_dim, n_actions, run.ppo, run.model, device)
+
+    # Resume: the agent's weights and optimiser, and the RNG states, from the checkpoint.
+    frames = 0 if state is None else state["frames"]
+    if state is not None:
+        agent.load_state_dict(state)
+        set_rng_state(state["rng"])
+        log.info("resuming %s from %d frames", run_dir, frames)
+
+    # Collector, loggers (CSV and offline wandb in the run directory) and the recorder between them.
+    collector = make_collector(env_fn, agent.actor, run, device, frames)
+    run_name = f"{run.variant.name}_seed{run.seed}"
+    logger = make_logger(config["logger"], run_dir, run_name, config)
+    history = [] if state is None else state["history"]
+    if history:
+        log.info("re-logged %d rows that the loggers lacked", repair_logs(run_dir, history, logger))
+    planned = -(-run.ppo.total_frames // run.ppo.frames_per_batch) * run.ppo.frames_per_batch  # whole batches
+
+    def save(at: int, rows: list, complete: bool) -> None:
+        save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=complete)
+
+    recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames)
+    progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
+    start, start_frames = time.perf_counter(), frames
+    try:
+        for data in collected(collector):
+            frames += data.numel()
+            metrics = batch_metrics(data) | agent.update(data)
+            collector.update_policy_weights_()
+            metrics["perf/fps"] = (frames - start_frames) / (time.perf_counter() - start)
+            metrics["frames"] = float(frames)
+            recorder.record(frames, metrics)
+            progress.update(data.numel())
+            progress.set_postfix(env_return=metrics.get("train/env_return", float("nan")), refresh=False)
+    except NonFiniteError as error:
+        kept = (
+            f"the last good checkpoint ({recorder.saved} frames) is kept"
+            if recorder.saved
+            else "no checkpoint was written"
+        )
+        raise NonFiniteError(f"{error} at {frames} frames; stopped, {kept} in {run_dir}") from None
+    finally:
+        progress.close()
+        collector.shutdown()
+        logger.close()
+    return recorder.new
