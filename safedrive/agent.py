@@ -19,6 +19,22 @@ from safedrive.guards import check_finite, check_loss, compute_losses
 from safedrive.metric_names import LOSS_METRICS
 from safedrive.models import make_actor, make_critic
 
+# What ClipPPOLoss and a cost critic read from a minibatch; the batch's other entries are not indexed.
+LOSS_INPUTS = (
+    "observation",
+    "action",
+    "action_log_prob",
+    "advantage",
+    "value_target",
+    "state_value",
+    "cost_value_target",
+)
+
+
+def adam(params: Any, lr: float) -> torch.optim.Adam:
+    """Adam with its fused kernel (one kernel for all parameters; measured faster here than the default)."""
+    return torch.optim.Adam(params, lr=lr, fused=True)
+
 
 def minibatches(data: TensorDictBase, size: int) -> Iterator[TensorDictBase]:
     """Shuffled minibatches that cover the flat batch once."""
@@ -44,7 +60,7 @@ def ppo_update(
     for epoch in range(ppo_cfg.num_epochs):
         if epoch == 0 or ppo_cfg.recompute_advantage:
             with torch.no_grad():
-                flat = advantage(data).reshape(-1)
+                flat = advantage(data).reshape(-1).select(*LOSS_INPUTS, strict=False)  # fewer keys to index
         for batch in minibatches(flat, ppo_cfg.minibatch_size):
             losses = compute_losses(loss_module, batch)
             if extra_loss is not None:
@@ -53,7 +69,7 @@ def ppo_update(
             check_loss(loss, losses)
             optimizer.zero_grad()
             loss.backward()
-            torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], ppo_cfg.max_grad_norm)
+            torch.nn.utils.clip_grad_norm_(optimizer.param_groups[0]["params"], ppo_cfg.max_grad_norm, foreach=True)
             optimizer.step()
             for key, value in losses.items():
                 if key in LOSS_METRICS or key.startswith("loss_"):
@@ -85,7 +101,7 @@ class PPOAgent:
             loss_critic_type=ppo.loss_critic_type,
             normalize_advantage=ppo.normalize_advantage,
         )
-        self.optimizer = torch.optim.Adam(self.loss_module.parameters(), lr=ppo.lr)
+        self.optimizer = adam(self.loss_module.parameters(), ppo.lr)
 
     @property
     def modules(self) -> dict[str, Any]:

@@ -20,7 +20,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from safedrive import schema
 from safedrive.errors import ConfigError
-from safedrive.resume import check_resume
+from safedrive.resume import check_free, check_resume
 from safedrive.variants import CONF_DIR
 
 schema.register()
@@ -49,15 +49,17 @@ def sweep_jobs(overrides: Sequence[Override]) -> list[list[str]]:
     return [list(job) for job in itertools.product(*choices)]
 
 
-def compose_job(overrides: list[str]) -> DictConfig:
-    """The job's config; its Hydra settings (the launcher and its keys) are composed and checked with it."""
+def compose_job(overrides: list[str]) -> tuple[DictConfig, Path]:
+    """The job's config and its run directory (a single run's); its Hydra settings (the launcher and its
+    keys) are composed and checked with it."""
     try:
         cfg = compose("config", overrides=overrides, return_hydra_config=True)
+        run_dir = Path(str(cfg.hydra.run.dir))
     except Exception as error:
         raise ConfigError(schema.describe_error(error)) from None
     with open_dict(cfg):
         cfg.pop("hydra")
-    return cfg
+    return cfg, run_dir
 
 
 def check_job(cfg: DictConfig, overrides: Sequence[str], multirun: bool) -> None:
@@ -95,5 +97,17 @@ def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
     jobs = sweep_jobs(overrides)
     with initialize_config_dir(str(conf_dir), version_base="1.3"):
         for job in jobs:
-            check_job(compose_job(job), job, args.multirun)
+            cfg, run_dir = compose_job(job)
+            check_job(cfg, job, args.multirun)
+            if not args.multirun:
+                check_free(run_dir)  # before Hydra rewrites the run's .hydra/ record
     return len(jobs)
+
+
+def composed(overrides: Sequence[str] = (), conf_dir: Path = CONF_DIR) -> DictConfig:
+    """The default config with ``overrides``, composed by Hydra and checked by the schema (for the tools that
+    are not Hydra apps: evaluation's reference policy, fidelity)."""
+    with initialize_config_dir(str(conf_dir), version_base="1.3"):
+        cfg, _ = compose_job(list(overrides))
+    check_job(cfg, overrides, multirun=False)
+    return cfg

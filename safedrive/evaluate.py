@@ -33,16 +33,19 @@ from typing import Any
 
 import numpy as np
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType
 
 from safedrive.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
 from safedrive.backends import Backend, EnvPoolBackend, GymBackend
 from safedrive.checkpoint import CHECKPOINT, load_checkpoint
+from safedrive.config import composed
 from safedrive.envs import make_env
 from safedrive.episodes import run_episodes
 from safedrive.errors import ConfigError, OneLineParser
 from safedrive.metric_names import EVAL_METRICS as METRICS
+from safedrive.rule import rule_actor
 from safedrive.runs import find_runs, load_actor, policy_shape
 from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.video import log_videos_to_wandb, record_videos
@@ -88,13 +91,44 @@ def summarize(episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[
     }
 
 
+def measure(env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace) -> dict[str, Any]:
+    """``args.episodes`` episodes of ``policy`` on the plain task: metrics, crash attribution, action shares."""
+    num_envs = 1 if args.backend == "gym" else args.num_envs
+    env_fn = partial(make_env, env_cfg, eval_backend(args.backend, num_envs))  # the plain task: no transforms
+    exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
+    last, actions = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration)
+    episodes = episode_columns(last)
+    crashed = last["episode_collision"].reshape(-1) > 0
+    lanes = int(env_cfg["config"].get("lanes_count", 4))
+    crashes = crash_shares(attribute_crashes(last["observation"][crashed], lanes)) if crashed.any() else {}
+    metrics = summarize(episodes, float(env_cfg["config"].get("policy_frequency", 1)))
+    return {
+        "eval_seed": args.seed,
+        "episodes": args.episodes,
+        "backend": args.backend,
+        "num_envs": num_envs,
+        "policy": "stochastic" if args.stochastic else "deterministic",
+        "confidence": 0.95,
+        "metrics": {name: dict(zip(("mean", "low", "high"), value, strict=True)) for name, value in metrics.items()},
+        "crashes": int(crashed.sum()),
+        "crash_attribution": crashes,
+        "action_shares": dict(zip(ACTION_NAMES, action_shares(actions), strict=True)),
+        "per_episode": {name: values.tolist() for name, values in episodes.items()},
+    }
+
+
+def write_result(out_dir: Path, result: dict[str, Any], stochastic: bool) -> None:
+    name = "eval_stochastic.json" if stochastic else "eval.json"
+    tmp = out_dir / f".{name}.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(out_dir / name)
+
+
 def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """Evaluates one run directory and writes its ``eval.json``; returns what it wrote."""
+    """Evaluates one run directory's final policy and writes its ``eval.json``; returns what it wrote."""
     state = load_checkpoint(run_dir / CHECKPOINT)
     cfg = state["config"]
-    num_envs = 1 if args.backend == "gym" else args.num_envs
-    env_fn = partial(make_env, cfg["env"], eval_backend(args.backend, num_envs))  # the plain task: no transforms
-    probe = env_fn()
+    probe = make_env(cfg["env"], eval_backend(args.backend, 1))
     obs_dim, n_actions = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
     probe.close()
     if policy_shape(state) != (obs_dim, n_actions):
@@ -103,40 +137,30 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
             f" the env of its config gives {obs_dim} and {n_actions}: an incompatible config"
         )
     actor = load_actor(state, obs_dim, n_actions)
-    exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
-    last, actions = run_episodes(env_fn, actor, args.episodes, num_envs, args.seed, exploration)
-    episodes = episode_columns(last)
-    crashed = last["episode_collision"].reshape(-1) > 0
-    lanes = int(cfg["env"]["config"].get("lanes_count", 4))
-    crashes = crash_shares(attribute_crashes(last["observation"][crashed], lanes)) if crashed.any() else {}
-    policy_frequency = float(cfg["env"]["config"].get("policy_frequency", 1))
-    metrics = summarize(episodes, policy_frequency)
-    result: dict[str, Any] = {
+    meta = {
         "run": str(run_dir),
         "variant": cfg["variant"]["name"],
         "train_seed": cfg["seed"],
-        "eval_seed": args.seed,
         "frames": state["frames"],
-        "episodes": args.episodes,
-        "backend": args.backend,
-        "num_envs": num_envs,
-        "policy": "stochastic" if args.stochastic else "deterministic",
-        "confidence": 0.95,
-        "metrics": {name: dict(zip(("mean", "low", "high"), value, strict=True)) for name, value in metrics.items()},
-        "crash_attribution": crashes,
-        "crashes": int(crashed.sum()),
-        "action_shares": dict(zip(ACTION_NAMES, action_shares(actions), strict=True)),
-        "per_episode": {name: values.tolist() for name, values in episodes.items()},
     }
+    result = meta | measure(cfg["env"], actor, args)
     if args.video:
         videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
         result["videos"] = [str(path) for path in videos]
         if cfg["logger"].get("wandb"):
             log_videos_to_wandb(run_dir, videos, result["metrics"], step=state["frames"])
-    name = "eval_stochastic.json" if args.stochastic else "eval.json"
-    tmp = run_dir / f".{name}.tmp"
-    tmp.write_text(json.dumps(result, indent=1))
-    tmp.replace(run_dir / name)
+    write_result(run_dir, result, args.stochastic)
+    return result
+
+
+def evaluate_rule(out_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
+    """The hand-written reference (:mod:`safedrive.rule`) on the default env config, into ``out_dir/eval.json``."""
+    env_cfg = composed(["backend=gym"]).env
+    env_cfg = OmegaConf.to_container(env_cfg, resolve=True)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    policy = rule_actor(int(env_cfg["config"]["lanes_count"]))
+    result = {"run": str(out_dir), "variant": "rule", "train_seed": None, "frames": 0} | measure(env_cfg, policy, args)
+    write_result(out_dir, result, args.stochastic)
     return result
 
 
@@ -166,6 +190,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--backend", choices=["envpool", "gym"], default="envpool")
     parser.add_argument("--num-envs", type=int, default=DEFAULT_ENVS, help=f"envpool envs (default {DEFAULT_ENVS})")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"evaluation seed (default {DEFAULT_SEED})")
+    parser.add_argument(
+        "--rule", action="store_true", help="evaluate the hand-written reference policy (safedrive.rule) into PATH"
+    )
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument("--video", type=int, default=0, metavar="K", help="record K episodes to mp4 (gym backend)")
     args = parser.parse_args(argv)
@@ -184,10 +211,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     args = parse_args(argv)
     try:
-        runs = find_runs(args.path)
-        for run in runs:  # fail on any bad run before evaluating the first
-            load_checkpoint(run / CHECKPOINT)
-        results = [evaluate_run(run, args) for run in runs]
+        if args.rule:
+            results = [evaluate_rule(args.path, args)]
+        else:
+            runs = find_runs(args.path)
+            for run in runs:  # fail on any bad run before evaluating the first
+                load_checkpoint(run / CHECKPOINT)
+            results = [evaluate_run(run, args) for run in runs]
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

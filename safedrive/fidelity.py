@@ -6,7 +6,8 @@
 
 Both backends run the same env config (``conf/env``) and the same policies:
 
-- ``idle``: always IDLE; ``faster``: always FASTER; ``random``: uniform over the 5 meta-actions;
+- ``idle``: always IDLE; ``faster``: always FASTER; ``slower``: always SLOWER (what the trained agents
+  converge to); ``random``: uniform over the 5 meta-actions;
 - ``trained``: a checkpoint's policy, deterministic (``--checkpoint``).
 
 For each, it reports the mean episode length, the crash rate, the mean speed (m/s) and the env reward
@@ -23,22 +24,21 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
 from safedrive.backends import Backend, EnvPoolBackend, GymBackend
 from safedrive.checkpoint import load_checkpoint
-from safedrive.config import CONF_DIR
+from safedrive.config import composed
 from safedrive.envs import make_env
 from safedrive.episodes import run_episodes
 from safedrive.errors import ConfigError, OneLineParser
 from safedrive.runs import load_actor, policy_shape
-from safedrive.schema import check_config
 from safedrive.stats import mean_ci
 
 META_ACTIONS = {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
+POLICIES = ["idle", "random", "faster", "slower"]
 METRICS = ("episode length", "crash rate", "mean speed (m/s)", "reward per step")
 
 
@@ -111,17 +111,6 @@ def compare(
     return rows
 
 
-def composed_env(env_id: str) -> dict[str, Any]:
-    """The ``env`` group as training composes and checks it (``conf/env``), for scenario ``env_id``."""
-    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
-        cfg = compose("config", overrides=[f"env.id={env_id}", "backend=gym"])
-    try:
-        check_config(cfg)
-    except ConfigError as error:
-        raise SystemExit(f"error: {error}") from None
-    return OmegaConf.to_container(cfg.env, resolve=True)
-
-
 def markdown(rows: Sequence[Mapping[str, Any]], backends: Sequence[str]) -> str:
     head = "| policy | metric | " + " | ".join(f"{b} (95% CI)" for b in backends) + " | CIs overlap |"
     lines = [head, "|" + "---|" * (len(backends) + 3)]
@@ -134,9 +123,7 @@ def markdown(rows: Sequence[Mapping[str, Any]], backends: Sequence[str]) -> str:
 def main(argv: Sequence[str] | None = None) -> None:
     parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=100, help="episodes per policy and backend")
-    parser.add_argument(
-        "--policies", nargs="*", default=["idle", "random", "faster"], choices=["idle", "random", "faster"]
-    )
+    parser.add_argument("--policies", nargs="*", default=["idle", "random", "faster"], choices=POLICIES)
     parser.add_argument("--checkpoint", type=Path, help="also compare this run's trained policy")
     parser.add_argument("--env-id", default="highway-v0")
     parser.add_argument("--seed", type=int, default=0)
@@ -146,7 +133,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     if not args.policies and args.checkpoint is None:
         parser.error("nothing to compare: give --policies or --checkpoint")
 
-    env_cfg = composed_env(args.env_id)
+    try:
+        env_cfg = OmegaConf.to_container(composed([f"env.id={args.env_id}", "backend=gym"]).env, resolve=True)
+    except ConfigError as error:
+        parser.error(str(error))
     backends: dict[str, Backend] = {
         "gym": GymBackend(name="gym", num_workers=1),
         "envpool": EnvPoolBackend(name="envpool", num_envs=1, num_threads=1),

@@ -20,7 +20,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.objectives.value import GAE
 
-from safedrive.agent import PPOAgent, ppo_update
+from safedrive.agent import PPOAgent, adam, ppo_update
 from safedrive.lagrange import Lagrange
 from safedrive.models import make_critic
 from transforms._args import ArgumentError, check_number
@@ -58,7 +58,7 @@ class LagrangianAgent(PPOAgent):
             reward="cost", advantage="cost_advantage", value_target="cost_value_target", value="cost_value"
         )
         params = [*self.loss_module.parameters(), *self.cost_critic.parameters()]
-        self.optimizer = torch.optim.Adam(params, lr=ppo.lr)
+        self.optimizer = adam(params, ppo.lr)
 
     @property
     def modules(self) -> dict[str, Any]:

@@ -67,23 +67,31 @@ def make_logger(logger_cfg: Mapping[str, Any], run_dir: Path, run_name: str, con
     return RunLogger(loggers)
 
 
+# The layout of a ``.wandb`` file (wandb's datastore, a LevelDB log): a file header, then fixed-size
+# blocks of records, each record behind a header of crc32 (4 bytes), length (2) and kind (1).
+WANDB_FILE_HEADER = 7  # bytes: ":W&B" magic, a version and a pad
+WANDB_BLOCK = 32 * 1024  # bytes; a record never starts in the last 6 bytes of a block
+RECORD_HEADER = struct.Struct("<IHB")  # crc32, length, kind
+FULL, FIRST, MIDDLE, LAST = 1, 2, 3, 4  # a whole record, or its first, middle or last fragment
+
+
 def _records(data: bytes) -> Iterator[bytes]:
-    """The records of a ``.wandb`` file: a 7-byte header, then LevelDB-log blocks of 32 KiB."""
-    block, pos, partial = 32768, 7, b""
-    while pos + 7 <= len(data):
-        if block - pos % block < 7:  # a block's tail too short for a record header is padding
-            pos += block - pos % block
+    """The records of a ``.wandb`` file, fragments joined; a record cut by a kill ends the file."""
+    pos, partial = WANDB_FILE_HEADER, b""
+    while pos + RECORD_HEADER.size <= len(data):
+        if WANDB_BLOCK - pos % WANDB_BLOCK < RECORD_HEADER.size:  # a block's tail too short for a header: padding
+            pos += WANDB_BLOCK - pos % WANDB_BLOCK
             continue
-        _, length, kind = struct.unpack("<IHB", data[pos : pos + 7])
-        if pos + 7 + length > len(data):  # the file was cut inside this record (a kill)
+        _, length, kind = RECORD_HEADER.unpack_from(data, pos)
+        start = pos + RECORD_HEADER.size
+        if start + length > len(data):  # the file was cut inside this record (a kill)
             return
-        chunk = data[pos + 7 : pos + 7 + length]
-        pos += 7 + length
-        if kind == 1:  # a whole record
+        chunk, pos = data[start : start + length], start + length
+        if kind == FULL:
             yield chunk
-        elif kind in (2, 3):  # its first or a middle fragment
-            partial = chunk if kind == 2 else partial + chunk
-        elif kind == 4:  # its last fragment
+        elif kind in (FIRST, MIDDLE):
+            partial = chunk if kind == FIRST else partial + chunk
+        elif kind == LAST:
             yield partial + chunk
 
 

@@ -105,3 +105,10 @@ def repair_logs(run_dir: Path, history: Sequence[tuple[int, Mapping[str, float]]
                 logger.log_scalars(metrics, step=step, only=name)
                 replayed += 1
     return replayed
+
+
+def logs_missing(run_dir: Path, history: Sequence[tuple[int, Mapping[str, float]]], logger_cfg: Mapping) -> bool:
+    """Whether an enabled logger lacks the last of ``history``'s rows (a kill after the final checkpoint)."""
+    last = history[-1][0] if history else 0
+    csv_short = logger_cfg["csv"] and max(csv_steps(run_dir / "csv" / "scalars"), default=0) < last
+    return bool(csv_short or (logger_cfg["wandb"] and max(wandb_steps(run_dir), default=0) < last))

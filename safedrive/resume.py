@@ -104,3 +104,16 @@ def run_lock(run_dir: Path) -> Iterator[None]:
         except BlockingIOError:
             raise ConfigError(f"{run_dir} is in use: another process is training in it") from None
         yield
+
+
+def check_free(run_dir: Path) -> None:
+    """Refuses, before Hydra writes its record there, a run directory that another trainer holds."""
+    lock = run_dir / ".lock"
+    if not lock.is_file():
+        return
+    with lock.open("r") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise ConfigError(f"{run_dir} is in use: another process is training in it") from None
+        fcntl.flock(handle, fcntl.LOCK_UN)

@@ -26,7 +26,7 @@ from safedrive.errors import NonFiniteError
 from safedrive.guards import collected
 from safedrive.loggers import make_logger
 from safedrive.metrics import batch_metrics
-from safedrive.recorder import Recorder, repair_logs
+from safedrive.recorder import Recorder, logs_missing, repair_logs
 from safedrive.resources import cpu_budget
 from safedrive.resume import load_resume_state
 from safedrive.schema import Config, check_config
@@ -65,6 +65,17 @@ def make_collector(env_fn: Callable[[], EnvBase], policy: Any, run: Config, devi
     return collector
 
 
+def repair_complete(run_dir: Path, history: list, config: dict) -> int:
+    """A complete run's logs, made whole from its checkpoint's rows if a kill or a user cut them."""
+    if not logs_missing(run_dir, history, config["logger"]):
+        return 0
+    logger = make_logger(config["logger"], run_dir, f"{config['variant']['name']}_seed{config['seed']}", config)
+    try:
+        return repair_logs(run_dir, history, logger)
+    finally:
+        logger.close()
+
+
 def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[str, float]]:
     """Runs one training job (or continues it from ``run_dir``'s checkpoint); returns its new metric rows."""
     run = check_config(cfg)
@@ -73,7 +84,8 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
     state = load_resume_state(run_dir, config)
     if state is not None and state["complete"]:
-        log.info("%s is already complete (%d frames)", run_dir, state["frames"])
+        repaired = repair_complete(run_dir, state["history"], config)
+        log.info("%s is already complete (%d frames; %d log rows repaired)", run_dir, state["frames"], repaired)
         return []
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(config, run_dir / "config.yaml")

@@ -62,7 +62,7 @@ def test_the_shipped_configs_are_valid(variant, backend):
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["variant=sfot"], "variant='sfot' is not a known variant; allowed: baseline, hard, soft"),
+        (["variant=sfot"], "variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, soft"),
         (["-m", "variant=soft,hadr"], "variant='hadr' is not a known variant"),
         (["logger=tensorboard"], "logger='tensorboard' is not a known logger"),
         (["backend=cuda"], "backend='cuda' is not a known backend; allowed: envpool, gym"),
@@ -90,7 +90,7 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["variant=sfot"], "error: variant='sfot' is not a known variant; allowed: baseline, hard, soft"),
+        (["variant=sfot"], "error: variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, soft"),
         (["variant=hard", f"{ST}.collision_penalty=-1"], f"error: {ST}.collision_penalty=-1"),
     ],
 )

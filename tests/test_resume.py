@@ -187,3 +187,29 @@ def test_one_training_process_per_run_directory(tmp_path):
         pass
     with run_lock(tmp_path):  # released with its holder
         pass
+
+
+def test_a_complete_run_whose_logs_were_cut_is_repaired_on_relaunch(tmp_path):
+    from conftest import TINY_ENVPOOL, compose_cfg
+
+    cfg = compose_cfg(*TINY_ENVPOOL, "logger=csv")
+    run = tmp_path / "run"
+    train(cfg, run)
+    csv_dir = run / "csv" / "scalars"
+    whole = (csv_dir / "frames.csv").read_text()
+    assert whole == "64,64.0\n128,128.0\n"
+    shutil.rmtree(run / "csv")  # a kill between the final checkpoint and the log writes, or a user's rm
+    assert train(cfg, run) == []  # already complete: nothing trained again
+    assert (csv_dir / "frames.csv").read_text() == whole
+    (csv_dir / "frames.csv").write_text("64,64.0\n12")  # the last row cut
+    train(cfg, run)
+    assert (csv_dir / "frames.csv").read_text() == whole
+
+
+def test_a_second_trainer_is_refused_before_hydra_writes_its_record(tmp_path):
+    from safedrive.config import check_command_line
+    from safedrive.resume import run_lock
+
+    with run_lock(tmp_path), pytest.raises(ConfigError, match=f"{tmp_path} is in use"):
+        check_command_line([f"hydra.run.dir={tmp_path}"])
+    assert check_command_line([f"hydra.run.dir={tmp_path}"]) == 1  # free again

@@ -67,7 +67,7 @@ def test_blend_cumulative_mode_keeps_charging_past_events():
         rewards.append(out["reward"].item())
     # running (n_col, n_dev): (0,1) (0,1) (1,1) (1,2); r = 0.5 * 1 - 0.5 * (2 n_col + n_dev)
     assert rewards == pytest.approx([0.0, 0.0, -1.0, -1.5])
-    assert (root["n_col"].item(), root["n_dev"].item()) == (1, 2)
+    assert (root["blend_n_col"].item(), root["blend_n_dev"].item()) == (1, 2)
 
 
 def test_blend_step_mode_charges_each_event_once():
@@ -206,17 +206,34 @@ def test_safety_terminate_rejects_bad_arguments(kwargs, key):
 # --------------------------------------------------------------------------------- counters and partial resets
 
 
-@pytest.mark.parametrize("transform", [hard(max_collisions=5), RewardBlend(0.3, 3.0, 1.0, count="cumulative")])
-def test_counters_reset_only_where_reset_is_true(transform):
+@pytest.mark.parametrize(
+    "transform, keys",
+    [
+        (hard(max_collisions=5), ("n_col", "n_dev")),
+        (RewardBlend(0.3, 3.0, 1.0, count="cumulative"), ("blend_n_col", "blend_n_dev")),
+    ],
+)
+def test_counters_reset_only_where_reset_is_true(transform, keys):
+    n_col, n_dev = keys
     root = start(transform, 3)
     for _ in range(2):
         _, root = advance(transform, root, step_td([0.0] * 3, [True, True, False], [True, False, True]))
-    assert root["n_col"].squeeze(-1).tolist() == [2, 2, 0]
-    assert root["n_dev"].squeeze(-1).tolist() == [2, 0, 2]
+    assert root[n_col].squeeze(-1).tolist() == [2, 2, 0]
+    assert root[n_dev].squeeze(-1).tolist() == [2, 0, 2]
     root.set("_reset", col(False, True, True))
     after = transform._reset(root, TensorDict({"done": col(False, False, False)}, [3]))
-    assert after["n_col"].squeeze(-1).tolist() == [2, 0, 0]
-    assert after["n_dev"].squeeze(-1).tolist() == [2, 0, 0]
+    assert after[n_col].squeeze(-1).tolist() == [2, 0, 0]
+    assert after[n_dev].squeeze(-1).tolist() == [2, 0, 0]
+
+
+def test_step_mode_blend_keeps_no_state_and_the_two_transforms_keep_their_own():
+    step_blend = RewardBlend(0.3, 3.0, 1.0)
+    assert "blend_n_col" not in step_blend._reset(TensorDict({}, [2]), TensorDict({"done": col(False, False)}, [2]))
+    both = [RewardBlend(0.3, 3.0, 1.0, count="cumulative"), hard(max_collisions=2)]
+    roots = [start(t, 1) for t in both]
+    for transform, root in zip(both, roots, strict=True):
+        _, root = advance(transform, root, step_td([0.0], [True], [False]))
+    assert set(both[0].out_keys).isdisjoint(both[1].out_keys)
 
 
 def test_episode_sum_counts_events_and_sums_floats():

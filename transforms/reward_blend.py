@@ -7,6 +7,7 @@ from typing import Literal
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.data import Composite
 
 from transforms._args import ArgumentError, check_number
 from transforms.episode import EpisodeSum
@@ -29,8 +30,10 @@ class RewardBlend(EpisodeSum):
     ``count="cumulative"`` they are the running counts since the episode started,
     so every transition after an event keeps paying for it.
 
-    The running counts are always kept (entries ``count_keys``, registered in the
-    observation and state specs, zeroed on reset where ``"_reset"`` is ``True``).
+    In cumulative mode the running counts are kept as entries ``count_keys`` (their
+    own names, so that a :class:`SafetyTerminate` in the same chain keeps its own),
+    registered in the observation and state specs and zeroed on reset where
+    ``"_reset"`` is ``True``. In step mode the transform keeps no state.
 
     Args:
         alpha: the blending coefficient, in ``[0, 1)``.
@@ -42,14 +45,14 @@ class RewardBlend(EpisodeSum):
         reward_key: the reward entry to rewrite. Defaults to ``"reward"``.
         collision_key: boolean collision entry. Defaults to ``"collision"``.
         deviation_key: boolean deviation entry. Defaults to ``"deviation"``.
-        count_keys: entries for the running counts. Defaults to ``("n_col", "n_dev")``.
+        count_keys: entries for the running counts (cumulative mode). Defaults to
+            ``("blend_n_col", "blend_n_dev")``.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> blend = RewardBlend(alpha=0.3, collision_penalty=3.0, deviation_penalty=1.0)
-        >>> root = TensorDict({"n_col": torch.zeros(2, 1, dtype=torch.int64),
-        ...                    "n_dev": torch.zeros(2, 1, dtype=torch.int64)}, [2])
+        >>> root = TensorDict({}, [2])  # step mode: no running counts
         >>> step = TensorDict({
         ...     "reward": torch.tensor([[1.0], [0.5]]),
         ...     "collision": torch.tensor([[True], [False]]),
@@ -69,7 +72,7 @@ class RewardBlend(EpisodeSum):
         reward_key: NestedKey = "reward",
         collision_key: NestedKey = "collision",
         deviation_key: NestedKey = "deviation",
-        count_keys: tuple[NestedKey, NestedKey] = ("n_col", "n_dev"),
+        count_keys: tuple[NestedKey, NestedKey] = ("blend_n_col", "blend_n_dev"),
     ) -> None:
         check_number("alpha", alpha, "in [0, 1)", low=0.0, high=1.0)
         check_number("collision_penalty", collision_penalty, ">= 0", low=0.0)
@@ -77,14 +80,26 @@ class RewardBlend(EpisodeSum):
         if count not in COUNT_MODES:
             raise ArgumentError("count", count, f"one of {list(COUNT_MODES)}")
         super().__init__([collision_key, deviation_key], list(count_keys), dtype=torch.int64)
+        if count == "step":
+            self.out_keys = []  # no running counts to write
         self.alpha = alpha
         self.collision_penalty = collision_penalty
         self.deviation_penalty = deviation_penalty
         self.count = count
         self.reward_key = reward_key
 
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        return super()._reset(tensordict, tensordict_reset) if self.count == "cumulative" else tensordict_reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        return super().transform_observation_spec(observation_spec) if self.count == "cumulative" else observation_spec
+
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        return super().transform_input_spec(input_spec) if self.count == "cumulative" else input_spec
+
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        next_tensordict = super()._step(tensordict, next_tensordict)
+        if self.count == "cumulative":
+            next_tensordict = super()._step(tensordict, next_tensordict)
         reward = next_tensordict.get(self.reward_key)
         event_keys = self.out_keys if self.count == "cumulative" else self.in_keys
         n_col, n_dev = (next_tensordict.get(key).to(reward.dtype).reshape(reward.shape) for key in event_keys)
