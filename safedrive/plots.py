@@ -108,3 +108,88 @@ def metric_figure(
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
+
+
+def series_matrix(series: Sequence[Mapping[int, float]]) -> tuple[np.ndarray, np.ndarray]:
+    """The steps of all ``series`` and a (steps x series) matrix, NaN where a series has no row."""
+    steps = np.array(sorted({step for s in series for step in s}))
+    matrix = np.array([[s.get(int(step), np.nan) for s in series] for step in steps], dtype=float)
+    return steps, matrix
+
+
+def frontier_figure(
+    path: Path,
+    points: Mapping[str, Sequence[Sequence[float]]],
+    variants_of: Mapping[str, str],
+    reference: Mapping | None = None,
+) -> None:
+    """Env return against collisions per 100 km: each run, and each config's mean with 95% t intervals."""
+    fig, ax = plt.subplots(figsize=SINGLE_SIZE, dpi=DPI)
+    order = list(dict.fromkeys(variants_of.values()))
+    markers = "osD^vP*X"
+    for i, (name, runs) in enumerate(points.items()):
+        xy = np.asarray(runs, dtype=float)
+        c = colour(variants_of[name], order)
+        marker = markers[i % len(markers)]
+        ax.scatter(xy[:, 0], xy[:, 1], color=c, alpha=0.35, s=18, marker=marker, linewidths=0)
+        (mx, lx, hx), (my, ly, hy) = (stats_ci(xy[:, k]) for k in (0, 1))
+        ax.errorbar(
+            mx,
+            my,
+            xerr=[[mx - lx], [hx - mx]],
+            yerr=[[my - ly], [hy - my]],
+            color=c,
+            marker=marker,
+            markersize=7,
+            capsize=3,
+            label=f"{name} ({len(xy)} seeds)",
+        )
+    if reference is not None:
+        m = reference["metrics"]
+        x, y = m["collisions_per_100km"], m["env_return"]
+        ax.errorbar(
+            x["mean"],
+            y["mean"],
+            xerr=[[x["mean"] - x["low"]], [x["high"] - x["mean"]]],
+            yerr=[[y["mean"] - y["low"]], [y["high"] - y["mean"]]],
+            color="black",
+            marker="*",
+            markersize=11,
+            capsize=3,
+            label=f"rule reference ({reference['episodes']} episodes)",
+        )
+    ax.set_xlabel("collisions per 100 km (lower is safer)")
+    ax.set_ylabel("env return per episode")
+    ax.set_title("Safety-return frontier (95% intervals over seeds)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
+def stats_ci(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and Student-t interval of ``values`` (NaN bounds for a single value)."""
+    mean = float(np.mean(values))
+    if len(values) < 2:
+        return mean, float("nan"), float("nan")
+    half = float(stats.t.ppf(0.5 + level / 2, len(values) - 1) * np.std(values, ddof=1) / np.sqrt(len(values)))
+    return mean, mean - half, mean + half
+
+
+def lambda_figure(
+    path: Path, curves: Mapping[str, tuple[np.ndarray, np.ndarray]], variants_of: Mapping[str, str]
+) -> None:
+    """Lambda against frames: the mean over seeds with a 95% band, per lagrangian config."""
+    fig, ax = plt.subplots(figsize=SINGLE_SIZE, dpi=DPI)
+    order = list(dict.fromkeys(variants_of.values()))
+    for i, (name, (frames, matrix)) in enumerate(curves.items()):
+        _curve(ax, frames, matrix, colour(variants_of[name], order), f"{name} ({matrix.shape[1]} seeds)", "-:--"[i % 3])
+    ax.set_xlabel("frames")
+    ax.set_ylabel("lambda")
+    ax.set_title("Lagrange multiplier during training")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,207 @@
+"""The safety-return frontier of evaluated runs: env return against collisions per 100 km, per config.
+
+    python -m safedrive.frontier outputs/multirun/safety/main outputs/multirun/safety/constraints \\
+        --reference outputs/reference/rule/eval.json --out docs/safety
+
+Runs are grouped by config: the variant, and the variant, PPO and env keys in which runs of that variant
+differ (``lagrangian cost_limit=0.3``); each seed is one sample. It writes:
+
+- ``frontier.png``: one small point per run, and each config's mean over seeds with 95% t intervals on both
+  axes; the reference policy (``--reference``, an ``eval.json`` of ``safedrive.evaluate --rule``) with its
+  interval over episodes;
+- ``lambda.png``: lambda against frames for the lagrangian configs (mean over seeds, 95% band);
+- ``frontier.md``: the table (mean [95% CI] over seeds), the tests against the baseline (Welch, Holm over the
+  configs), the crash attribution and the action shares.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from omegaconf import OmegaConf
+
+from safedrive import plots
+from safedrive.errors import ConfigError, OneLineParser
+from safedrive.report import Run, load_runs
+from safedrive.stats import holm, mean_ci, welch_p
+
+AXES = ("collisions_per_100km", "env_return")
+COLUMNS = {
+    "env_return": "env return",
+    "collision_rate": "collision rate",
+    "collisions_per_100km": "collisions / 100 km",
+    "mean_speed": "mean speed (m/s)",
+    "episode_length": "episode length",
+}
+SAME_FOR_ALL = ("seed", "resume", "progress", "device", "torch_threads")
+
+
+def _flat(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        if isinstance(value, Mapping):
+            out |= _flat(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def labels(runs: Sequence[Run]) -> dict[Path, str]:
+    """Each run's config label: its variant, plus the keys in which that variant's runs differ."""
+    configs = {run.path: _flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs}
+    out = {}
+    for run in runs:
+        same = [other for other in runs if other.variant == run.variant]
+        keys = sorted(
+            key
+            for key in configs[run.path]
+            if key not in SAME_FOR_ALL and len({str(configs[o.path].get(key)) for o in same}) > 1
+        )
+        parts = [f"{key.rsplit('.', 1)[-1]}={configs[run.path][key]}" for key in keys]
+        out[run.path] = " ".join([run.variant, *parts])
+    return out
+
+
+def group_runs(runs: Sequence[Run], eval_file: str) -> dict[str, list[Run]]:
+    missing = [str(run.path) for run in runs if eval_file not in run.evaluations]
+    if missing:
+        raise ConfigError(f"{len(missing)} runs lack {eval_file}, e.g. {missing[0]}; run safedrive.evaluate first")
+    names = labels(runs)
+    order = {name: i for i, name in enumerate(plots.variants.registry())}
+    groups: dict[str, list[Run]] = {}
+    for run in sorted(runs, key=lambda r: (order.get(r.variant, 99), names[r.path], r.seed)):
+        groups.setdefault(names[run.path], []).append(run)
+    return groups
+
+
+def per_seed(groups: Mapping[str, list[Run]], eval_file: str, metric: str) -> dict[str, list[float]]:
+    return {name: [metric_of(run, eval_file, metric) for run in group] for name, group in groups.items()}
+
+
+def metric_of(run: Run, eval_file: str, metric: str) -> float:
+    return run.evaluations[eval_file]["metrics"][metric]["mean"]
+
+
+def tests_against(groups: Mapping[str, list[Run]], eval_file: str, baseline: str) -> list[dict[str, Any]]:
+    """Welch's t-test of each config against ``baseline``, per metric, Holm-corrected over the configs."""
+    rows = []
+    for metric in COLUMNS:
+        values = per_seed(groups, eval_file, metric)
+        others = [name for name in groups if name != baseline]
+        raw = [welch_p(values[name], values[baseline]) for name in others]
+        for name, p, adjusted in zip(others, raw, holm(raw), strict=True):
+            ratio = float(np.mean(values[name]) / np.mean(values[baseline])) if np.mean(values[baseline]) else np.nan
+            rows.append({"metric": metric, "config": name, "ratio": ratio, "p": p, "p_holm": adjusted})
+    return rows
+
+
+def _cell(values: Sequence[float]) -> str:
+    mean, low, high = mean_ci(values)
+    return f"{mean:.3g} [{low:.3g}, {high:.3g}]"
+
+
+def table(groups: Mapping[str, list[Run]], eval_file: str, reference: Mapping[str, Any] | None) -> list[str]:
+    lines = ["| config | seeds | " + " | ".join(COLUMNS.values()) + " |", "|" + "---|" * (len(COLUMNS) + 2)]
+    for name, group in groups.items():
+        cells = [_cell(per_seed({name: group}, eval_file, metric)[name]) for metric in COLUMNS]
+        lines.append(f"| {name} | {len(group)} | " + " | ".join(cells) + " |")
+    if reference is not None:
+        m = reference["metrics"]
+        cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in COLUMNS]
+        lines.append(f"| rule (reference, {reference['episodes']} episodes) | - | " + " | ".join(cells) + " |")
+    return lines
+
+
+def behaviour(groups: Mapping[str, list[Run]], eval_file: str) -> list[str]:
+    """Crash attribution and action shares, each the mean over the config's runs."""
+    first = next(iter(groups.values()))[0].evaluations[eval_file]
+    actions = list(first["action_shares"])
+    classes = ["ego_into_other", "other_into_ego", "unknown"]
+    lines = ["| config | crashes | " + " | ".join(c.replace("_", " ") for c in classes) + " | " + " | ".join(actions)]
+    lines[0] += " |"
+    lines.append("|" + "---|" * (2 + len(classes) + len(actions)))
+    for name, group in groups.items():
+        evals = [run.evaluations[eval_file] for run in group]
+        crashes = sum(e["crashes"] for e in evals)
+        shares = [
+            np.mean([e["crash_attribution"].get(c, 0.0) for e in evals if e["crashes"]] or [0.0]) for c in classes
+        ]
+        acts = [np.mean([e["action_shares"][a] for e in evals]) for a in actions]
+        cells = [f"{s:.0%}" for s in shares] + [f"{a:.1%}" for a in acts]
+        lines.append(f"| {name} | {crashes} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def test_lines(groups: Mapping[str, list[Run]], eval_file: str) -> list[str]:
+    baseline = next((name for name in groups if name.split()[0] == "baseline"), None)
+    if baseline is None or len(groups) < 2:
+        return []
+    lines = ["Against the baseline (ratio of means; Welch's t-test, Holm over the configs):", ""]
+    lines += ["| metric | config | ratio to baseline | p | p (Holm) |", "|---|---|---|---|---|"]
+    for row in tests_against(groups, eval_file, baseline):
+        numbers = f"{row['ratio']:.3g} | {row['p']:.3g} | {row['p_holm']:.3g}"
+        lines.append(f"| {COLUMNS[row['metric']]} | {row['config']} | {numbers} |")
+    return [*lines, ""]
+
+
+def build(paths: Sequence[Path], out_dir: Path, eval_file: str, reference_path: Path | None) -> str:
+    """Writes the figures and ``frontier.md`` to ``out_dir``; returns the markdown."""
+    runs = [run for path in paths for run in load_runs(path, [eval_file])]
+    groups = group_runs(runs, eval_file)
+    reference = json.loads(reference_path.read_text()) if reference_path else None
+    out_dir.mkdir(parents=True, exist_ok=True)
+    points = {name: [[metric_of(r, eval_file, m) for m in AXES] for r in group] for name, group in groups.items()}
+    variants_of = {name: group[0].variant for name, group in groups.items()}
+    plots.frontier_figure(out_dir / "frontier.png", points, variants_of, reference)
+    first = next(iter(groups.values()))[0].evaluations[eval_file]
+    lines = [
+        "# Safety-return frontier",
+        "",
+        f"{first['episodes']} episodes per run, {first['policy']} policy, {first['backend']} backend, eval seed "
+        f"{first['eval_seed']}; each cell is the mean over seeds with a 95% t interval.",
+        "",
+        "![frontier](frontier.png)",
+        "",
+        *table(groups, eval_file, reference),
+        "",
+        *test_lines(groups, eval_file),
+        "Crash attribution (from each crash's last observation) and action shares:",
+        "",
+        *behaviour(groups, eval_file),
+    ]
+    lagrangian = {name: g for name, g in groups.items() if any("lagrangian/lambda" in r.scalars for r in g)}
+    if lagrangian:
+        curves = {
+            name: plots.series_matrix([r.scalars["lagrangian/lambda"] for r in g]) for name, g in lagrangian.items()
+        }
+        plots.lambda_figure(out_dir / "lambda.png", curves, {name: variants_of[name] for name in curves})
+        lines += ["", "![lambda](lambda.png)"]
+    text = "\n".join(lines) + "\n"
+    (out_dir / "frontier.md").write_text(text)
+    return text
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("paths", type=Path, nargs="+", help="multirun directories (or run directories)")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+    parser.add_argument("--eval-file", default="eval.json", help="the evaluation file of each run (eval.json)")
+    parser.add_argument("--reference", type=Path, help="an eval.json of the reference policy (evaluate --rule)")
+    args = parser.parse_args(argv)
+    if args.reference is not None and not args.reference.is_file():
+        parser.error(f"--reference {args.reference} is not a file")
+    try:
+        print(build(args.paths, args.out, args.eval_file, args.reference))
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

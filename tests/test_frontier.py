@@ -1,0 +1,47 @@
+"""The frontier of a real evaluated sweep: configs grouped, the table and tests against the baseline, figures."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from conftest import TINY_ENVPOOL, compose_cfg
+
+from safedrive.evaluate import main as evaluate
+from safedrive.frontier import build, labels
+from safedrive.report import load_runs
+from safedrive.trainer import train
+
+
+@pytest.fixture(scope="module")
+def rule_eval(tmp_path_factory):
+    out = tmp_path_factory.mktemp("rule")
+    [result] = evaluate([str(out), "--rule", "--episodes", "8", "--num-envs", "4"])
+    return out / "eval.json", result
+
+
+def test_the_rule_reference_is_evaluated_like_a_run(rule_eval):
+    path, _ = rule_eval
+    saved = json.loads(path.read_text())
+    assert saved["variant"] == "rule" and saved["episodes"] == 8 and len(saved["per_episode"]["env_return"]) == 8
+    assert sum(saved["action_shares"].values()) == pytest.approx(1.0)
+    assert saved["crashes"] == sum(1 for c in saved["per_episode"]["collisions"] if c > 0)
+
+
+def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
+    sweep, _ = evaluated_sweep
+    text = build([sweep], tmp_path, "eval.json", rule_eval[0])
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    configs = [row.split(" | ")[0].strip("| ") for row in rows]
+    assert configs[:4] == ["config", "baseline", "soft", "hard"] and "rule (reference, 8 episodes)" in configs
+    tests = [row for row in rows if row.startswith("| env return | ") or row.startswith("| collisions / 100 km | ")]
+    assert len(tests) == 2 * 2  # soft and hard against the baseline, two of the five metrics
+    assert (tmp_path / "frontier.png").stat().st_size > 10_000 and (tmp_path / "frontier.md").read_text() == text
+
+
+def test_configs_of_one_variant_are_told_apart_by_the_keys_they_differ_in(tmp_path):
+    for limit in (0.1, 0.3):
+        cfg = compose_cfg(*TINY_ENVPOOL, "variant=lagrangian", f"variant.agent.cost_limit={limit}", "logger=csv")
+        train(cfg, tmp_path / f"run{limit}")
+    runs = load_runs(tmp_path, [])
+    assert sorted(labels(runs).values()) == ["lagrangian cost_limit=0.1", "lagrangian cost_limit=0.3"]
