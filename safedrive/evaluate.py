@@ -47,6 +47,7 @@ from safedrive.errors import ConfigError, OneLineParser
 from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.rule import rule_actor
 from safedrive.runs import find_runs, load_actor, policy_shape
+from safedrive.schema import SEED_LIMIT
 from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.video import log_videos_to_wandb, record_videos
 
@@ -203,6 +204,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ):
         if value < low:
             parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
+    top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
+    if not 0 <= args.seed <= top:
+        parser.error(f"--seed={args.seed} is not allowed; --seed must be in [0, {top}]")
     if args.backend == "envpool" and args.num_envs > args.episodes:
         args.num_envs = args.episodes
     return args

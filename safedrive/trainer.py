@@ -85,7 +85,9 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     state = load_resume_state(run_dir, config)
     if state is not None and state["complete"]:
         repaired = repair_complete(run_dir, state["history"], config)
-        log.info("%s is already complete (%d frames; %d log rows repaired)", run_dir, state["frames"], repaired)
+        if repaired:
+            log.info("re-logged %d rows that the loggers lacked", repaired)
+        log.info("%s is already complete (%d frames)", run_dir, state["frames"])
         return []
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(config, run_dir / "config.yaml")

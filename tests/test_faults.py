@@ -280,5 +280,6 @@ def test_one_episode_has_no_interval_rather_than_a_zero_width_one():
     assert ratio_ci(np.zeros(1), np.ones(1))[2] > 0  # no event: the Poisson bound still holds for one episode
     assert mean_ci([1.0, 1.0]) == (1.0, 1.0, 1.0)  # two values without spread: a true zero width
     metrics = {"mean": 5.0, "low": low, "high": high}
-    text = table([{"run": "/x/run", "metrics": dict.fromkeys(EVAL_METRICS, metrics)}])
+    result = {"run": "/x/run", "metrics": dict.fromkeys(EVAL_METRICS, metrics), "crashes": 0, "crash_attribution": {}}
+    text = table([result | {"action_shares": {"IDLE": 1.0}}])
     assert "5 [nan, nan]" in text and "5 [5, 5]" not in text

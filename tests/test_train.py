@@ -64,7 +64,17 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(sweep_dir):
         config = (run / "config.yaml").read_text()
         assert "${" not in config and "name: envpool" in config
         ckpt = torch.load(run / "checkpoint.pt", weights_only=True)
-        assert set(ckpt) == {"policy", "critic", "optimizer", "config", "frames", "rng", "history", "complete"}
+        assert set(ckpt) == {
+            "policy",
+            "critic",
+            "optimizer",
+            "config",
+            "frames",
+            "rng",
+            "history",
+            "complete",
+            "format",
+        }
         assert [step for step, _ in ckpt["history"]] == [64, 128] and ckpt["complete"]
         assert ckpt["frames"] == 128 and ckpt["config"]["variant"]["name"] == run.name.split("_")[1]
     assert len(wandb_ids) == 6
