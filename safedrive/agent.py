@@ -100,6 +100,7 @@ class PPOAgent:
             critic_coeff=ppo.critic_coeff,
             loss_critic_type=ppo.loss_critic_type,
             normalize_advantage=ppo.normalize_advantage,
+            functional=False,  # the networks are called as they are (no functional copies of their parameters)
         )
         self.optimizer = adam(self.loss_module.parameters(), ppo.lr)
 
