@@ -30,11 +30,3 @@ def cpu_budget(launcher: Mapping[str, Any] | None, cpus: int | None = None) -> i
     if "submitit" in target:
         return int(launcher.get("cpus_per_task") or 1)
     return cpus
-
-
-def capped_threads(torch_threads: int, backend: Mapping[str, Any], budget: int) -> tuple[int, dict[str, Any]]:
-    """``torch_threads`` and the backend config with their thread counts capped at ``budget``."""
-    backend = dict(backend)
-    if "num_threads" in backend:
-        backend["num_threads"] = min(backend["num_threads"], budget)
-    return min(torch_threads, budget), backend

@@ -76,12 +76,46 @@ def repair_complete(run_dir: Path, history: list, config: dict) -> int:
         logger.close()
 
 
+def job_config(cfg: DictConfig, cpus: int) -> tuple[Config, dict[str, Any]]:
+    """The checked config with its threads capped at the job's CPUs, and the plain config that is saved."""
+    run = check_config(cfg)
+    run.backend = run.backend.capped(cpus)
+    run.torch_threads = min(run.torch_threads, cpus)
+    return run, OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
+
+
+def env_shapes(env_fn: Callable[[], EnvBase]) -> tuple[int, int]:
+    """The observation size and the number of actions of the env ``env_fn`` makes."""
+    probe = env_fn()
+    shapes = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
+    probe.close()
+    return shapes
+
+
+def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, frames: int) -> int:
+    """Collect, update, record: the loop over the collector's batches; returns the frames collected.
+
+    A NaN or inf stops it with the frames collected when it showed (the batch in flight included).
+    """
+    start, start_frames = time.perf_counter(), frames
+    try:
+        for data in collected(collector):
+            frames += data.numel()
+            metrics = batch_metrics(data) | agent.update(data)
+            collector.update_policy_weights_()
+            metrics["perf/fps"] = (frames - start_frames) / (time.perf_counter() - start)
+            metrics["frames"] = float(frames)
+            recorder.record(frames, metrics)
+            progress.update(data.numel())
+            progress.set_postfix(env_return=metrics.get("train/env_return", float("nan")), refresh=False)
+    except NonFiniteError as error:
+        raise NonFiniteError(f"{error} at {frames} frames") from None
+    return frames
+
+
 def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[str, float]]:
     """Runs one training job (or continues it from ``run_dir``'s checkpoint); returns its new metric rows."""
-    run = check_config(cfg)
-    run.backend = run.backend.capped(cpus or cpu_budget(None))
-    run.torch_threads = min(run.torch_threads, cpus or cpu_budget(None))
-    config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
+    run, config = job_config(cfg, cpus or cpu_budget(None))
     state = load_resume_state(run_dir, config)
     if state is not None and state["complete"]:
         repaired = repair_complete(run_dir, state["history"], config)
@@ -100,16 +134,14 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
 
     # Env: highway-env with the safety signals and the variant's transforms.
     env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
-    probe = env_fn()
-    obs_dim, n_actions = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
-    probe.close()
+    obs_dim, n_actions = env_shapes(env_fn)
 
     # Agent: the variant's (plain PPO: policy and value MLPs, GAE, ClipPPOLoss, Adam).
     agent = build_agent(config["variant"])
     agent.build(obs_dim, n_actions, run.ppo, run.model, device)
 
     # Resume: the agent's weights and optimiser, and the RNG states, from the checkpoint.
-    frames = 0 if state is None else state["frames"]
+    frames, history = (0, []) if state is None else (state["frames"], state["history"])
     if state is not None:
         agent.load_state_dict(state)
         set_rng_state(state["rng"])
@@ -119,7 +151,6 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     collector = make_collector(env_fn, agent.actor, run, device, frames)
     run_name = f"{run.variant.name}_seed{run.seed}"
     logger = make_logger(config["logger"], run_dir, run_name, config)
-    history = [] if state is None else state["history"]
     if history:
         log.info("re-logged %d rows that the loggers lacked", repair_logs(run_dir, history, logger))
     planned = -(-run.ppo.total_frames // run.ppo.frames_per_batch) * run.ppo.frames_per_batch  # whole batches
@@ -129,24 +160,13 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
 
     recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames)
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
-    start, start_frames = time.perf_counter(), frames
     try:
-        for data in collected(collector):
-            frames += data.numel()
-            metrics = batch_metrics(data) | agent.update(data)
-            collector.update_policy_weights_()
-            metrics["perf/fps"] = (frames - start_frames) / (time.perf_counter() - start)
-            metrics["frames"] = float(frames)
-            recorder.record(frames, metrics)
-            progress.update(data.numel())
-            progress.set_postfix(env_return=metrics.get("train/env_return", float("nan")), refresh=False)
+        batches(collector, agent, recorder, progress, frames)
     except NonFiniteError as error:
-        kept = (
-            f"the last good checkpoint ({recorder.saved} frames) is kept"
-            if recorder.saved
-            else "no checkpoint was written"
-        )
-        raise NonFiniteError(f"{error} at {frames} frames; stopped, {kept} in {run_dir}") from None
+        kept = "no checkpoint was written"
+        if recorder.saved:
+            kept = f"the last good checkpoint ({recorder.saved} frames) is kept"
+        raise NonFiniteError(f"{error}; stopped, {kept} in {run_dir}") from None
     finally:
         progress.close()
         collector.shutdown()

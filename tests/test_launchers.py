@@ -12,8 +12,9 @@ import pytest
 import yaml
 from conftest import TINY_ENVPOOL
 
+from safedrive.backends import EnvPoolBackend, GymBackend
 from safedrive.checkpoint import load_checkpoint
-from safedrive.resources import capped_threads, cpu_budget
+from safedrive.resources import cpu_budget
 
 TINY = ["variant=baseline,hard", *TINY_ENVPOOL, "logger=csv"]
 CPUS = len(os.sched_getaffinity(0))
@@ -105,8 +106,8 @@ def test_cpu_budget_by_hand(launcher, cpus, budget):
 
 
 def test_thread_caps():
-    assert capped_threads(1, {"name": "envpool", "num_envs": 64, "num_threads": 2}, 1) == (
-        1,
-        {"name": "envpool", "num_envs": 64, "num_threads": 1},
-    )
-    assert capped_threads(4, {"name": "gym", "num_workers": 2}, 2) == (2, {"name": "gym", "num_workers": 2})
+    envpool = EnvPoolBackend(name="envpool", num_envs=64, num_threads=2)
+    assert envpool.capped(1) == EnvPoolBackend(name="envpool", num_envs=64, num_threads=1)
+    assert envpool.capped(4) == envpool and envpool.capped(1).env_threads == 1
+    gym = GymBackend(name="gym", num_workers=2)
+    assert gym.capped(1) == gym
