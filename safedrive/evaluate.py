@@ -8,7 +8,8 @@
 Each run is evaluated on the plain task: the run's env config with no safety transform, so that every
 variant is measured on the same thing. The policy is deterministic (the most likely meta-action) unless
 ``--stochastic``. The evaluation envs are seeded with ``--seed`` (default 12345), not the training seed;
-both are recorded. Writes ``eval.json`` (``eval_stochastic.json``) in each run directory:
+both are recorded. Writes ``eval.json`` (``eval_stochastic.json``; on the gym backend ``eval_gym.json``,
+``eval_gym_stochastic.json``) in each run directory:
 
 - ``env_return``: the env's own (unshaped) episode return; ``episode_length`` (policy steps);
 - ``collision_rate`` / ``deviation_rate``: the share of episodes with at least one collision / deviation;
@@ -118,8 +119,13 @@ def measure(env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace) -> d
     }
 
 
+def result_name(backend: str, stochastic: bool) -> str:
+    """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_gym*.json`` on the gym backend."""
+    return "eval" + ("_gym" if backend == "gym" else "") + ("_stochastic" if stochastic else "") + ".json"
+
+
 def write_result(out_dir: Path, result: dict[str, Any], stochastic: bool) -> None:
-    name = "eval_stochastic.json" if stochastic else "eval.json"
+    name = result_name(result["backend"], stochastic)
     tmp = out_dir / f".{name}.tmp"
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(out_dir / name)

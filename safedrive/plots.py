@@ -14,6 +14,7 @@ import numpy as np
 from scipy import stats
 
 from safedrive import variants
+from safedrive.stats import mean_ci
 
 DPI = 100
 CURVE_SIZE = (11.0, 4.0)  # inches: 1100 x 400 pixels
@@ -132,7 +133,7 @@ def frontier_figure(
         c = colour(variants_of[name], order)
         marker = markers[i % len(markers)]
         ax.scatter(xy[:, 0], xy[:, 1], color=c, alpha=0.35, s=18, marker=marker, linewidths=0)
-        (mx, lx, hx), (my, ly, hy) = (stats_ci(xy[:, k]) for k in (0, 1))
+        (mx, lx, hx), (my, ly, hy) = (mean_ci(xy[:, k]) for k in (0, 1))
         ax.errorbar(
             mx,
             my,
@@ -158,23 +159,7 @@ def frontier_figure(
             capsize=3,
             label=f"rule reference ({reference['episodes']} episodes)",
         )
-    ax.set_xlabel("collisions per 100 km (lower is safer)")
-    ax.set_ylabel("env return per episode")
-    ax.set_title("Safety-return frontier (95% intervals over seeds)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
-
-
-def stats_ci(values: np.ndarray, level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and Student-t interval of ``values`` (NaN bounds for a single value)."""
-    mean = float(np.mean(values))
-    if len(values) < 2:
-        return mean, float("nan"), float("nan")
-    half = float(stats.t.ppf(0.5 + level / 2, len(values) - 1) * np.std(values, ddof=1) / np.sqrt(len(values)))
-    return mean, mean - half, mean + half
+    _finish(fig, ax, path, "collisions per 100 km (lower is safer)", "env return per episode")
 
 
 def lambda_figure(
@@ -185,9 +170,12 @@ def lambda_figure(
     order = list(dict.fromkeys(variants_of.values()))
     for i, (name, (frames, matrix)) in enumerate(curves.items()):
         _curve(ax, frames, matrix, colour(variants_of[name], order), f"{name} ({matrix.shape[1]} seeds)", "-:--"[i % 3])
-    ax.set_xlabel("frames")
-    ax.set_ylabel("lambda")
-    ax.set_title("Lagrange multiplier during training")
+    _finish(fig, ax, path, "frames", "lambda")
+
+
+def _finish(fig: plt.Figure, ax: plt.Axes, path: Path, xlabel: str, ylabel: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -37,7 +37,7 @@ from safedrive.errors import ConfigError, OneLineParser
 from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.stats import holm, mean_ci, welch_p
 
-EVAL_FILES = ("eval.json", "eval_stochastic.json")
+EVAL_FILES = ("eval.json", "eval_stochastic.json", "eval_gym.json", "eval_gym_stochastic.json")
 EVAL_SETUP = ("episodes", "policy", "backend", "eval_seed")
 CURVES = ("train/episode_return", "train/env_return", "train/episode_length", "train/collisions_per_episode")
 
@@ -369,7 +369,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--eval-file",
         action="append",
-        help="an evaluation file to tabulate, repeatable (default: eval.json and eval_stochastic.json, where present)",
+        help="an evaluation file to tabulate, repeatable (default: each eval*.json file present)",
     )
     args = parser.parse_args(argv)
     if args.smooth < 1:
