@@ -7,13 +7,14 @@ here from ``conf/env/highway.yaml``), the same 70-value observation, networks an
 (``conf/ppo/paper.yaml``, ``conf/model/mlp.yaml``, ``conf/backend/envpool.yaml``), and what the pipeline's TorchRL
 pieces compute:
 
-- GAE as ``torchrl.objectives.value.GAE``: recomputed by the current critic at the start of every epoch,
+- GAE as ``torchrl.objectives.value.GAE``: recomputed by the current critic at the start of every epoch
+  (once per batch with ``recompute_advantage: false``, as the pipeline),
   ``delta = r + gamma * (1 - terminated) * V(s')  - V(s)`` (the critic bootstraps a truncated episode and the
   rollout cut), and the trace cut at ``done = terminated | truncated``; the value target is ``A + V(s)``;
 - the loss as ``ClipPPOLoss``: advantages standardised per minibatch (``(A - mean) / std.clamp_min(1e-6)``,
   unbiased std), the clipped surrogate, and ``critic_coeff * mean((V - target) ** 2)`` (TorchRL's ``l2`` is
   the plain squared error, with no extra 1/2);
-- one Adam over both networks, the grad norm clipped over all their parameters.
+- one Adam over both networks (fused, as the pipeline's), the grad norm clipped over all their parameters.
 
 Prints one line: wall time and frames/s (from the start of ``main``, imports excluded), and the env return (the
 unshaped episode return) of the episodes that ended in the last 5 batches, pooled, and as the mean of the
@@ -75,6 +76,7 @@ class Hyper:
     clip_epsilon: float
     critic_coeff: float
     max_grad_norm: float
+    recompute_advantage: bool
 
 
 def envpool_kwargs(config: Mapping[str, Any]) -> dict[str, Any]:
@@ -200,12 +202,13 @@ def gae(batch: Rollout, critic: nn.Module, gamma: float, lmbda: float) -> tuple[
 
 
 def update(batch: Rollout, actor: nn.Module, critic: nn.Module, optimizer: torch.optim.Optimizer, hp: Hyper) -> None:
-    """``num_epochs`` passes of shuffled minibatches; advantages recomputed at the start of each pass."""
+    """``num_epochs`` passes of shuffled minibatches; advantages at the start of each pass (or of the first)."""
     obs, action, old_log_prob = batch.obs.flatten(0, 1), batch.action.flatten(), batch.log_prob.flatten()
     params = [*actor.parameters(), *critic.parameters()]
     low, high = 1 - hp.clip_epsilon, 1 + hp.clip_epsilon
-    for _ in range(hp.num_epochs):
-        advantage, target = (x.flatten() for x in gae(batch, critic, hp.gamma, hp.gae_lambda))
+    for epoch in range(hp.num_epochs):
+        if epoch == 0 or hp.recompute_advantage:
+            advantage, target = (x.flatten() for x in gae(batch, critic, hp.gamma, hp.gae_lambda))
         for index in torch.randperm(obs.shape[0]).split(hp.minibatch_size):
             adv = advantage[index]
             adv = (adv - adv.mean()) / adv.std().clamp_min(1e-6)
@@ -215,7 +218,7 @@ def update(batch: Rollout, actor: nn.Module, critic: nn.Module, optimizer: torch
             value_loss = hp.critic_coeff * (critic(obs[index]).squeeze(-1) - target[index]).pow(2).mean()
             optimizer.zero_grad()
             (policy_loss + value_loss).backward()
-            nn.utils.clip_grad_norm_(params, hp.max_grad_norm)
+            nn.utils.clip_grad_norm_(params, hp.max_grad_norm, foreach=True)
             optimizer.step()
 
 
@@ -238,7 +241,7 @@ def main() -> None:
     activation = ACTIVATIONS[model["activation"]]
     actor = mlp(n_obs, model["hidden_sizes"], n_actions, activation)
     critic = mlp(n_obs, model["hidden_sizes"], 1, activation)
-    optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=hp.lr)
+    optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=hp.lr, fused=True)
 
     runner = Runner(pool, num_envs)
     batches = -(-hp.total_frames // hp.frames_per_batch)
