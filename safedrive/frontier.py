@@ -27,6 +27,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from safedrive import plots
+from safedrive.behaviour import behaviour
 from safedrive.errors import ConfigError, OneLineParser
 from safedrive.report import Run, load_runs
 from safedrive.stats import holm, mean_ci, welch_p
@@ -115,26 +116,6 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, reference: Mapping[st
         m = reference["metrics"]
         cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in COLUMNS]
         lines.append(f"| rule (reference, {reference['episodes']} episodes) | - | " + " | ".join(cells) + " |")
-    return lines
-
-
-def behaviour(groups: Mapping[str, list[Run]], eval_file: str) -> list[str]:
-    """Crash attribution and action shares, each the mean over the config's runs."""
-    first = next(iter(groups.values()))[0].evaluations[eval_file]
-    actions = list(first["action_shares"])
-    classes = ["ego_into_other", "other_into_ego", "unknown"]
-    lines = ["| config | crashes | " + " | ".join(c.replace("_", " ") for c in classes) + " | " + " | ".join(actions)]
-    lines[0] += " |"
-    lines.append("|" + "---|" * (2 + len(classes) + len(actions)))
-    for name, group in groups.items():
-        evals = [run.evaluations[eval_file] for run in group]
-        crashes = sum(e["crashes"] for e in evals)
-        shares = [
-            np.mean([e["crash_attribution"].get(c, 0.0) for e in evals if e["crashes"]] or [0.0]) for c in classes
-        ]
-        acts = [np.mean([e["action_shares"][a] for e in evals]) for a in actions]
-        cells = [f"{s:.0%}" for s in shares] + [f"{a:.1%}" for a in acts]
-        lines.append(f"| {name} | {crashes} | " + " | ".join(cells) + " |")
     return lines
 
 

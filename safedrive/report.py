@@ -33,6 +33,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from safedrive import plots, variants
+from safedrive.behaviour import behaviour
 from safedrive.errors import ConfigError, OneLineParser
 from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.stats import holm, mean_ci, welch_p
@@ -330,6 +331,11 @@ def evaluation_section(groups: dict[str, list[Run]], eval_file: str) -> list[str
         "Welch's two-sided t-test on per-seed values, Holm-Bonferroni over the pairs of each metric:",
         "",
         markdown_tests(tests),
+        "",
+        "What the policies did: crash attribution (from each crash's last observation) and action shares,"
+        " the mean over each variant's runs:",
+        "",
+        *behaviour(groups, eval_file),
         "",
     ]
 
