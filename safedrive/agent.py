@@ -17,7 +17,7 @@ from torchrl.objectives.value import GAE
 
 from safedrive.guards import check_finite, check_loss, compute_losses
 from safedrive.metric_names import LOSS_METRICS
-from safedrive.models import make_actor, make_critic
+from safedrive.models import make_actor, make_critic, norms
 
 # What ClipPPOLoss and a cost critic read from a minibatch; the batch's other entries are not indexed.
 LOSS_INPUTS = (
@@ -89,8 +89,8 @@ class PPOAgent:
     def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
         """Makes the policy, the critic, GAE, the loss and the optimiser."""
         self.ppo = ppo
-        self.actor = make_actor(obs_dim, n_actions, model.hidden_sizes, model.activation).to(device)
-        self.critic = make_critic(obs_dim, model.hidden_sizes, model.activation).to(device)
+        self.actor = make_actor(obs_dim, n_actions, model.hidden_sizes, model.activation, model.obs_norm).to(device)
+        self.critic = make_critic(obs_dim, model.hidden_sizes, model.activation, obs_norm=model.obs_norm).to(device)
         self.advantage = GAE(gamma=ppo.gamma, lmbda=ppo.gae_lambda, value_network=self.critic, average_gae=False)
         self.loss_module = ClipPPOLoss(
             actor_network=self.actor,
@@ -111,7 +111,15 @@ class PPOAgent:
 
     def update(self, data: TensorDictBase) -> dict[str, float]:
         """One PPO update on a collected batch; returns the loss metrics."""
-        return ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo)
+        metrics = ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo)
+        self.update_norms(data)
+        return metrics
+
+    def update_norms(self, data: TensorDictBase) -> None:
+        """With ``model.obs_norm``: the batch's observations into the running statistics, after the update (so
+        that the batch was collected and trained on with the same ones)."""
+        for norm in norms(*(m for m in self.modules.values() if isinstance(m, torch.nn.Module))):
+            norm.update(data["observation"])
 
     def state_dict(self) -> dict[str, Any]:
         return {name: module.state_dict() for name, module in self.modules.items()}

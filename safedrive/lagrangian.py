@@ -50,7 +50,9 @@ class LagrangianAgent(PPOAgent):
     def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
         super().build(obs_dim, n_actions, ppo, model, device)
         self.loss_module.normalize_advantage = False  # A_r is normalised here, before the costs are mixed in
-        self.cost_critic = make_critic(obs_dim, model.hidden_sizes, model.activation, out_key="cost_value").to(device)
+        self.cost_critic = make_critic(obs_dim, model.hidden_sizes, model.activation, "cost_value", model.obs_norm).to(
+            device
+        )
         self.cost_advantage = GAE(
             gamma=self.cost_gamma, lmbda=self.cost_lambda, value_network=self.cost_critic, average_gae=False
         )
@@ -83,6 +85,7 @@ class LagrangianAgent(PPOAgent):
         metrics = ppo_update(
             data, self.loss_module, self.mixed_advantage, self.optimizer, self.ppo, self.cost_critic_loss
         )
+        self.update_norms(data)
         done = data["next", "done"].squeeze(-1)
         metrics["lagrangian/lambda_used"] = self.lagrange.value
         if done.any():

@@ -27,7 +27,7 @@ def find_runs(path: Path) -> list[Path]:
 def load_actor(state: dict[str, Any], obs_dim: int, n_actions: int) -> ProbabilisticActor:
     """The checkpoint's policy, rebuilt from its model config for an env of ``obs_dim`` / ``n_actions``."""
     model = state["config"]["model"]
-    actor = make_actor(obs_dim, n_actions, model["hidden_sizes"], model["activation"])
+    actor = make_actor(obs_dim, n_actions, model["hidden_sizes"], model["activation"], model.get("obs_norm", False))
     try:
         actor.load_state_dict(state["policy"])
     except RuntimeError as error:

@@ -119,6 +119,7 @@ class PPOConfig:
 class ModelConfig:
     hidden_sizes: list[int] = MISSING
     activation: str = MISSING
+    obs_norm: bool = MISSING
 
     def __post_init__(self) -> None:
         check_table(self, "model", {"activation": OneOf(ACTIVATIONS)})
