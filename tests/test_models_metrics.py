@@ -81,3 +81,26 @@ def test_batch_metrics_leave_out_episode_means_when_no_episode_ended():
     )
     m = batch_metrics(data)
     assert m["train/episodes"] == 0 and "train/env_return" not in m
+
+
+def test_running_norm_matches_the_pooled_moments_and_travels_with_the_policy():
+    from safedrive.models import RunningNorm, norms
+    from safedrive.runs import load_actor
+
+    first, second = torch.randn(50, 70) * 3 + 1, torch.randn(30, 70) * 0.5 - 2
+    norm = RunningNorm(70)
+    norm.update(first)
+    norm.update(second)
+    pooled = torch.cat([first, second])
+    torch.testing.assert_close(norm.mean, pooled.mean(0))
+    torch.testing.assert_close(norm.var, pooled.var(0, unbiased=False))
+    actor = make_actor(70, 5, [16], "relu", obs_norm=True)
+    [inside] = norms(actor)
+    inside.update(pooled)
+    state = {
+        "policy": actor.state_dict(),
+        "config": {"model": {"hidden_sizes": [16], "activation": "relu", "obs_norm": True}},
+    }
+    again = load_actor(state, 70, 5)
+    td = TensorDict({"observation": pooled[:4]}, [4])
+    torch.testing.assert_close(again(td.clone())["logits"], actor(td.clone())["logits"])
