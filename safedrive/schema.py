@@ -9,7 +9,9 @@ join groups. That is the one place where values are checked, before any env is b
 
 from __future__ import annotations
 
+import dataclasses
 import re
+import typing
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -230,12 +232,13 @@ def _field_type(full_key: str) -> str | None:
     """The schema's type of ``full_key`` (``ppo.lr`` -> ``float``), or None where the schema has none."""
     node: Any = Config
     for part in full_key.split("."):
-        fields = getattr(node, "__dataclass_fields__", None)
-        if not fields or part not in fields:
-            return None
-        node = fields[part].type
-        node = eval(node, globals()) if isinstance(node, str) else node
+        node = _field_types(node).get(part)
     return TYPE_NAMES.get(node)
+
+
+def _field_types(node: Any) -> dict[str, Any]:
+    """A schema dataclass's fields and their (resolved) types; nothing for any other node."""
+    return typing.get_type_hints(node) if dataclasses.is_dataclass(node) else {}
 
 
 def describe_error(error: BaseException) -> str:
@@ -276,9 +279,8 @@ def allowed_keys(full_key: str) -> str:
         return "the keys of the scenario's highway-env config (a key conf/env does not set is added with +)"
     node: Any = Config
     for part in parent.split(".") if parent else []:
-        fields = getattr(node, "__dataclass_fields__", {})
-        node = eval(fields[part].type, globals()) if part in fields else None
-    fields = getattr(node, "__dataclass_fields__", None)
+        node = _field_types(node).get(part)
+    fields = _field_types(node)
     return ", ".join(fields) if fields else f"the keys that {parent} has in its YAML file (add one with +)"
 
 
