@@ -54,15 +54,21 @@ def _flat(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 
 
 def labels(runs: Sequence[Run]) -> dict[Path, str]:
-    """Each run's config label: its variant, plus the keys in which that variant's runs differ."""
+    """Each run's config label: its variant, plus the keys that tell it apart: outside the variant node, those
+    that differ between any runs (``obs_norm=True``); inside it, those that differ between runs of that variant
+    (``cost_limit=0.3``)."""
     configs = {run.path: _flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs}
+
+    def differ(key: str, among: Sequence[Run]) -> bool:
+        return len({str(configs[other.path].get(key)) for other in among}) > 1
+
     out = {}
     for run in runs:
         same = [other for other in runs if other.variant == run.variant]
         keys = sorted(
             key
             for key in configs[run.path]
-            if key not in SAME_FOR_ALL and len({str(configs[o.path].get(key)) for o in same}) > 1
+            if key not in SAME_FOR_ALL and differ(key, same if key.startswith("variant.") else runs)
         )
         parts = [f"{key.rsplit('.', 1)[-1]}={configs[run.path][key]}" for key in keys]
         out[run.path] = " ".join([run.variant, *parts])
@@ -119,11 +125,13 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, reference: Mapping[st
     return lines
 
 
-def test_lines(groups: Mapping[str, list[Run]], eval_file: str) -> list[str]:
-    baseline = next((name for name in groups if name.split()[0] == "baseline"), None)
+def test_lines(groups: Mapping[str, list[Run]], eval_file: str, baseline: str | None) -> list[str]:
+    baseline = baseline or next((name for name in groups if name.split()[0] == "baseline"), None)
     if baseline is None or len(groups) < 2:
         return []
-    lines = ["Against the baseline (ratio of means; Welch's t-test, Holm over the configs):", ""]
+    if baseline not in groups:
+        raise ConfigError(f"--baseline {baseline!r} is not one of the configs: {', '.join(groups)}")
+    lines = [f"Against `{baseline}` (ratio of means; Welch's t-test, Holm over the configs):", ""]
     lines += ["| metric | config | ratio to baseline | p | p (Holm) |", "|---|---|---|---|---|"]
     for row in tests_against(groups, eval_file, baseline):
         numbers = f"{row['ratio']:.3g} | {row['p']:.3g} | {row['p_holm']:.3g}"
@@ -131,7 +139,9 @@ def test_lines(groups: Mapping[str, list[Run]], eval_file: str) -> list[str]:
     return [*lines, ""]
 
 
-def build(paths: Sequence[Path], out_dir: Path, eval_file: str, reference_path: Path | None) -> str:
+def build(
+    paths: Sequence[Path], out_dir: Path, eval_file: str, reference_path: Path | None, baseline: str | None = None
+) -> str:
     """Writes the figures and ``frontier.md`` to ``out_dir``; returns the markdown."""
     runs = [run for path in paths for run in load_runs(path, [eval_file])]
     groups = group_runs(runs, eval_file)
@@ -151,7 +161,7 @@ def build(paths: Sequence[Path], out_dir: Path, eval_file: str, reference_path: 
         "",
         *table(groups, eval_file, reference),
         "",
-        *test_lines(groups, eval_file),
+        *test_lines(groups, eval_file, baseline),
         "Crash attribution (from each crash's last observation) and action shares:",
         "",
         *behaviour(groups, eval_file),
@@ -174,11 +184,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--eval-file", default="eval.json", help="the evaluation file of each run (eval.json)")
     parser.add_argument("--reference", type=Path, help="an eval.json of the reference policy (evaluate --rule)")
+    parser.add_argument("--baseline", help="the config the others are tested against (default: the first baseline)")
     args = parser.parse_args(argv)
     if args.reference is not None and not args.reference.is_file():
         parser.error(f"--reference {args.reference} is not a file")
     try:
-        print(build(args.paths, args.out, args.eval_file, args.reference))
+        print(build(args.paths, args.out, args.eval_file, args.reference, args.baseline))
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
