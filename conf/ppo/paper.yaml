@@ -12,4 +12,7 @@ critic_coeff: 0.5          # not in the paper; ours
 loss_critic_type: l2       # the paper's "MSE loss" for the value function
 normalize_advantage: true  # not in the paper; ours
 max_grad_norm: 0.5         # not in the paper; ours
-recompute_advantage: true  # GAE at the start of each epoch (TorchRL's reference PPO); false: once per batch
+# GAE once per batch (false), or again at the start of each of the 20 epochs (true, TorchRL's reference PPO).
+# Measured over 5 seeds of the 35k baseline: 45.8 [43.5, 48.2] (false) against 47.8 [42.9, 52.7] (true) final
+# env return, Welch p = 0.35; false makes the update about 15% cheaper.
+recompute_advantage: false
