@@ -40,7 +40,7 @@ COLUMNS = {
     "mean_speed": "mean speed (m/s)",
     "episode_length": "episode length",
 }
-SAME_FOR_ALL = ("seed", "resume", "progress", "device", "torch_threads")
+SAME_FOR_ALL = ("seed", "resume", "progress", "device", "torch_threads", "backend.num_threads")  # not results
 
 
 def _flat(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
