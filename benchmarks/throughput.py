@@ -30,7 +30,7 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
 from safedrive.config import CONF_DIR
-from safedrive.envpool_backend import envpool_kwargs
+from safedrive.envpool_config import envpool_kwargs
 from safedrive.envs import make_env
 from safedrive.models import make_actor
 from safedrive.schema import check_config
