@@ -11,6 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from safedrive.csv_rows import whole_rows
 from safedrive.loggers import wandb_steps
 
 Row = tuple[int, dict[str, float]]
@@ -54,21 +55,6 @@ class Recorder:
             for step, row in self.pending:  # only once the checkpoint covers them
                 self.logger.log_scalars(row, step=step)
             self.pending, self.saved = [], frames
-
-
-def whole_rows(path: Path) -> list[tuple[int, str]]:
-    """The ``step,value`` rows of a CSV file that were written whole (a kill can cut the last one)."""
-    rows = []
-    for line in path.read_text().splitlines(keepends=True):
-        step, _, value = line.rstrip("\n").partition(",")
-        try:
-            float(value)
-            rows.append((int(step), line))
-        except ValueError:
-            continue
-        if not line.endswith("\n"):
-            rows.pop()
-    return rows
 
 
 def truncate_csv(csv_dir: Path, after: int) -> None:

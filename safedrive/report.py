@@ -34,6 +34,7 @@ from omegaconf import OmegaConf
 
 from safedrive import plots, variants
 from safedrive.behaviour import behaviour
+from safedrive.csv_rows import whole_rows
 from safedrive.errors import ConfigError, OneLineParser
 from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.stats import holm, mean_ci, welch_p
@@ -68,25 +69,12 @@ class Run:
 
 def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
     """Every CSV series under ``csv_dir``, by name relative to it: its whole ``step,value`` rows."""
-    return {str(path.relative_to(csv_dir).with_suffix("")): whole_rows(path) for path in csv_dir.rglob("*.csv")}
+    return {str(path.relative_to(csv_dir).with_suffix("")): series(path) for path in csv_dir.rglob("*.csv")}
 
 
-def whole_rows(path: Path) -> dict[int, float]:
-    """The ``step,value`` rows that were written whole: a kill can cut the last one (``192,0.`` or ``19``).
-
-    The rule of :func:`safedrive.recorder.whole_rows` (a row parses and ends with a newline), kept here
-    because that module imports torchrl, which the report does not need.
-    """
-    rows = {}
-    for line in path.read_text(errors="replace").splitlines(keepends=True):
-        step, _, value = line.rstrip("\n").partition(",")
-        try:
-            row = int(step), float(value)
-        except ValueError:
-            continue
-        if line.endswith("\n"):
-            rows[row[0]] = row[1]
-    return rows
+def series(path: Path) -> dict[int, float]:
+    """A CSV file's whole ``step,value`` rows (:func:`safedrive.csv_rows.whole_rows`) as ``{step: value}``."""
+    return {step: float(line.rstrip("\n").partition(",")[2]) for step, line in whole_rows(path)}
 
 
 def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
