@@ -14,6 +14,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
 
+STEP_KEYS = ("action", ("next", "shielded"))  # what run_episodes keeps of every step
 STEPS_PER_BATCH = 32  # policy steps per env in each collected batch: a highway-v0 episode is at most 100
 
 
@@ -24,8 +25,9 @@ def run_episodes(
     num_envs: int,
     seed: int,
     exploration: ExplorationType = ExplorationType.DETERMINISTIC,
-) -> tuple[TensorDictBase, torch.Tensor]:
-    """The last step (``"next"``) of each of ``count`` episodes, and the actions taken in those episodes.
+) -> tuple[TensorDictBase, TensorDictBase]:
+    """The last step (``"next"``) of each of ``count`` episodes, and every step of those episodes: the
+    agent's ``action``, and ``("next", "shielded")`` where a shield (:class:`transforms.ActionShield`) ran.
 
     Env ``i`` contributes its first ``count // num_envs`` (+1) episodes.
     """
@@ -42,7 +44,7 @@ def run_episodes(
     collector.set_seed(seed)
     collector.reset()
     ends: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]
-    actions: list[torch.Tensor] = []
+    steps: list[TensorDictBase] = []
     try:
         for data in collector:
             data = data.reshape(num_envs, -1)
@@ -53,9 +55,9 @@ def run_episodes(
                 done = env_steps["next", "done"].reshape(-1).nonzero().squeeze(-1)
                 stop = int(done[need - 1]) + 1 if len(done) >= need else len(env_steps)
                 ends[i].append(env_steps["next"][done[:need]])
-                actions.append(env_steps["action"][:stop].reshape(-1))
+                steps.append(env_steps[:stop].select(*STEP_KEYS, strict=False))
             if all(sum(len(chunk) for chunk in ends[i]) >= quota[i] for i in range(num_envs)):
                 break
     finally:
         collector.shutdown()
-    return torch.cat([chunk for chunks in ends for chunk in chunks]), torch.cat(actions)
+    return torch.cat([chunk for chunks in ends for chunk in chunks]), torch.cat(steps)

@@ -50,6 +50,7 @@ from safedrive.rule import rule_actor
 from safedrive.runs import find_runs, load_actor, policy_shape
 from safedrive.schema import SEED_LIMIT
 from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
+from safedrive.variants import build_transforms
 from safedrive.video import log_videos_to_wandb, record_videos
 
 DEFAULT_SEED = 12345
@@ -93,12 +94,24 @@ def summarize(episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[
     }
 
 
-def measure(env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace) -> dict[str, Any]:
-    """``args.episodes`` episodes of ``policy`` on the plain task: metrics, crash attribution, action shares."""
+def deployed_transforms(variant: dict[str, Any], bare: bool) -> list[Any]:
+    """The variant's transforms that act in deployment (a shield: ``acts_in_deployment``); none if ``bare``."""
+    if bare:
+        return []
+    return [transform for transform in build_transforms(variant) if getattr(transform, "acts_in_deployment", False)]
+
+
+def measure(
+    env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace, transforms: Sequence[Any] = ()
+) -> dict[str, Any]:
+    """``args.episodes`` episodes of ``policy`` on the plain task (with the deployed ``transforms`` only, e.g.
+    a shield): metrics, crash attribution, action shares and the shield's share of steps."""
     num_envs = 1 if args.backend == "gym" else args.num_envs
-    env_fn = partial(make_env, env_cfg, eval_backend(args.backend, num_envs))  # the plain task: no transforms
+    env_fn = partial(make_env, env_cfg, eval_backend(args.backend, num_envs), transforms)
     exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
-    last, actions = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration)
+    last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration)
+    actions = steps["action"].reshape(-1)
+    shielded = steps.get(("next", "shielded"), None)
     episodes = episode_columns(last)
     crashed = last["episode_collision"].reshape(-1) > 0
     lanes = int(env_cfg["config"].get("lanes_count", 4))
@@ -115,17 +128,20 @@ def measure(env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace) -> d
         "crashes": int(crashed.sum()),
         "crash_attribution": crashes,
         "action_shares": dict(zip(ACTION_NAMES, action_shares(actions), strict=True)),
+        "shielded_share": None if shielded is None else float(shielded.to(torch.float64).mean()),
         "per_episode": {name: values.tolist() for name, values in episodes.items()},
     }
 
 
-def result_name(backend: str, stochastic: bool) -> str:
-    """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_gym*.json`` on the gym backend."""
-    return "eval" + ("_gym" if backend == "gym" else "") + ("_stochastic" if stochastic else "") + ".json"
+def result_name(backend: str, stochastic: bool, bare: bool = False) -> str:
+    """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_gym*.json`` on the gym backend;
+    ``eval_bare*.json`` for the agent without its shield."""
+    parts = ("_bare" if bare else "", "_gym" if backend == "gym" else "", "_stochastic" if stochastic else "")
+    return "eval" + "".join(parts) + ".json"
 
 
 def write_result(out_dir: Path, result: dict[str, Any], stochastic: bool) -> None:
-    name = result_name(result["backend"], stochastic)
+    name = result_name(result["backend"], stochastic, bool(result.get("bare")))
     tmp = out_dir / f".{name}.tmp"
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(out_dir / name)
@@ -149,8 +165,9 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
         "variant": cfg["variant"]["name"],
         "train_seed": cfg["seed"],
         "frames": state["frames"],
+        "bare": args.bare,
     }
-    result = meta | measure(cfg["env"], actor, args)
+    result = meta | measure(cfg["env"], actor, args, deployed_transforms(cfg["variant"], args.bare))
     if args.video:
         videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
         result["videos"] = [str(path) for path in videos]
@@ -180,12 +197,17 @@ def table(results: Sequence[dict[str, Any]]) -> str:
             value = result["metrics"][name]
             cells.append(f"{value['mean']:.3g} [{value['low']:.3g}, {value['high']:.3g}]")
         lines.append(f"| {Path(result['run']).name} | " + " | ".join(cells) + " |")
-    lines += ["", "| run | crashes | ego into other | other into ego | unknown | " + " | ".join(ACTION_NAMES) + " |"]
-    lines.append("|" + "---|" * (5 + len(ACTION_NAMES)))
+    lines += [
+        "",
+        "| run | crashes | ego into other | other into ego | unknown | " + " | ".join(ACTION_NAMES) + " | shielded |",
+    ]
+    lines.append("|" + "---|" * (6 + len(ACTION_NAMES)))
     for result in results:
         shares = result["crash_attribution"]
         cells = [f"{shares.get(name, 0.0):.0%}" for name in CRASH_CLASSES]
         actions = [f"{share:.1%}" for share in result["action_shares"].values()]
+        shielded = result.get("shielded_share")
+        actions.append("-" if shielded is None else f"{shielded:.1%}")
         lines.append(f"| {Path(result['run']).name} | {result['crashes']} | " + " | ".join(cells + actions) + " |")
     return "\n".join(lines)
 
@@ -201,6 +223,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--rule", action="store_true", help="evaluate the hand-written reference policy (safedrive.rule) into PATH"
     )
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
+    parser.add_argument(
+        "--bare", action="store_true", help="the agent alone, without its variant's shield (into eval_bare*.json)"
+    )
     parser.add_argument("--video", type=int, default=0, metavar="K", help="record K episodes to mp4 (gym backend)")
     args = parser.parse_args(argv)
     for flag, value, low in (

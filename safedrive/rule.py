@@ -19,8 +19,9 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from safedrive.attribution import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH, denormalize
+from transforms._args import check_number
 
-__all__ = ["RulePolicy", "rule_actor"]
+__all__ = ["RulePolicy", "TTCShield", "rule_actor"]
 
 ACTION_INDEX = {name: index for index, name in enumerate(ACTION_NAMES)}
 LANE_LEFT, IDLE, LANE_RIGHT, SLOWER = (ACTION_INDEX[name] for name in ("LANE_LEFT", "IDLE", "LANE_RIGHT", "SLOWER"))
@@ -53,11 +54,9 @@ class RulePolicy(nn.Module):
 
     def __init__(self, lanes_count: int, ttc: float = 8.0, front_gap: float = 5.0, rear_gap: float = 3.0) -> None:
         super().__init__()
-        if lanes_count < 1:
-            raise ValueError(f"lanes_count must be >= 1, got {lanes_count}")
+        check_number("lanes_count", lanes_count, "an integer >= 1", low=1, integer=True)
         for name, value in (("ttc", ttc), ("front_gap", front_gap), ("rear_gap", rear_gap)):
-            if not value >= 0:
-                raise ValueError(f"{name} must be >= 0, got {value}")
+            check_number(name, value, "a finite number >= 0", low=0.0)
         self.lanes_count = int(lanes_count)
         self.ttc = float(ttc)
         self.front_gap = float(front_gap)
@@ -91,18 +90,68 @@ class RulePolicy(nn.Module):
         y = vehicles[:, :1, 2] + others[..., 2]
         return (others[..., 0] > 0.5) & ((y - centre.unsqueeze(-1)).abs() < OCCUPIES)
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
-        """Maps observations ``[..., 7 V]`` to meta-action indices ``[...]`` (``torch.long``)."""
+    def assess(self, observation: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``[N]`` flags per flat observation ``[N, 7 V]``: ``danger`` (a short time to collision ahead),
+        ``left`` / ``right`` (that lane is clear), ``left_exists`` / ``right_exists``, and ``action``
+        (the rule's choice)."""
         vehicles = denormalize(observation, self.lanes_count)
-        batch = vehicles.shape[:-2]
-        vehicles = vehicles.reshape(-1, *vehicles.shape[-2:])
         lane = torch.round(vehicles[:, 0, 2] / LANE_WIDTH).clamp(0, self.lanes_count - 1)
         centre = lane * LANE_WIDTH
         danger = self.time_to_collision(vehicles, centre) < self.ttc
         left, right = self.lane_clear(vehicles, centre, -1), self.lane_clear(vehicles, centre, +1)
-        action = torch.full(lane.shape, IDLE, dtype=torch.long)
+        action = torch.full(lane.shape, IDLE, dtype=torch.long, device=lane.device)
         action = torch.where(danger, torch.where(left, LANE_LEFT, torch.where(right, LANE_RIGHT, SLOWER)), action)
+        return {
+            "danger": danger,
+            "left": left,
+            "right": right,
+            "left_exists": lane > 0,
+            "right_exists": lane < self.lanes_count - 1,
+            "action": action,
+        }
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        """Maps observations ``[..., 7 V]`` to meta-action indices ``[...]`` (``torch.long``)."""
+        batch = observation.shape[:-1]
+        action = self.assess(observation.reshape(-1, observation.shape[-1]))["action"]
         return action.reshape(batch).to(observation.device)
+
+
+class TTCShield(RulePolicy):
+    """The rule as a shield (:class:`transforms.ActionShield`): the agent's meta-action where it is safe,
+    else the rule's own.
+
+    An action is unsafe when it changes to a lane that is not clear, or when it stays in a lane with
+    a short time to collision ahead (``IDLE``, ``FASTER``, ``SLOWER``, or a lane change towards the
+    road's edge, which keeps the lane). Then the rule's action replaces it: a clear adjacent lane,
+    else ``SLOWER``. The arguments are :class:`RulePolicy`'s.
+
+    Examples:
+        >>> import torch
+        >>> obs = torch.zeros(10, 7)
+        >>> obs[0] = torch.tensor([1.0, 0.5, 4 / 12, 25 / 80, 0.0, 1.0, 0.0])  # middle lane, 25 m/s
+        >>> obs[1] = torch.tensor([1.0, 30 / 200, 0.0, -10 / 80, 0.0, 1.0, 0.0])  # TTC 2.5 s ahead
+        >>> shield = TTCShield(lanes_count=3)
+        >>> shield(obs.flatten(), torch.tensor(3)).item()  # FASTER into the car ahead: LANE_LEFT instead
+        0
+        >>> shield(obs.flatten(), torch.tensor(2)).item()  # LANE_RIGHT is clear too: kept
+        2
+    """
+
+    def forward(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        """The meta-actions ``[...]`` to execute, for observations ``[..., 7 V]`` and proposed actions ``[...]``."""
+        flags = self.assess(observation.reshape(-1, observation.shape[-1]))
+        proposed = action.reshape(-1).to(device=flags["action"].device, dtype=torch.long)
+        keep_lane_safe = ~flags["danger"]
+        safe = torch.where(
+            proposed == LANE_LEFT,
+            flags["left"] | (~flags["left_exists"] & keep_lane_safe),
+            torch.where(
+                proposed == LANE_RIGHT, flags["right"] | (~flags["right_exists"] & keep_lane_safe), keep_lane_safe
+            ),
+        )
+        executed = torch.where(safe, proposed, flags["action"])
+        return executed.reshape(action.shape).to(device=action.device, dtype=action.dtype)
 
 
 def rule_actor(lanes_count: int, ttc: float = 8.0, **kwargs: float) -> TensorDictModule:

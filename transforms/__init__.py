@@ -10,5 +10,14 @@ from transforms.episode import EpisodeSum, KeepReward
 from transforms.info import ScalarInfoReader
 from transforms.reward_blend import RewardBlend
 from transforms.safety_terminate import SafetyTerminate
+from transforms.shield import ActionShield
 
-__all__ = ["EpisodeSum", "KeepReward", "RewardBlend", "SafetyCost", "SafetyTerminate", "ScalarInfoReader"]
+__all__ = [
+    "ActionShield",
+    "EpisodeSum",
+    "KeepReward",
+    "RewardBlend",
+    "SafetyCost",
+    "SafetyTerminate",
+    "ScalarInfoReader",
+]

@@ -1,0 +1,249 @@
+"""ActionShield: hand-computed actions and penalties, the transform contract, partial resets; the TTC shield's
+decisions on hand-built observations; the shield on real highway-env and EnvPool envs; its config errors."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+import torch
+from conftest import FAST, TINY_ENVPOOL, compose_cfg, env_of, plain
+from tensordict import TensorDict, TensorDictBase
+from test_rule import SLOW_AHEAD, A, observation
+from torchrl.data import Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+import safedrive.trainer
+from safedrive.config import check_command_line
+from safedrive.errors import ConfigError
+from safedrive.evaluate import deployed_transforms
+from safedrive.evaluate import main as evaluate
+from safedrive.rule import TTCShield
+from transforms import ActionShield
+from transforms._args import ArgumentError
+
+
+def no_two_after_two(observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+    """A toy shield: action 2 is unsafe once the env's counter (the observation) reaches 2; 0 replaces it."""
+    unsafe = (action == 2) & (observation.reshape(action.shape) >= 2)
+    return torch.where(unsafe, torch.zeros_like(action), action)
+
+
+class EchoEnv(EnvBase):
+    """A tiny env with 3 actions: it observes its step counter ``t`` and the action it executed last.
+
+    Episodes terminate at ``t == 4``; the reward is 1 at every step.
+    """
+
+    def __init__(self, batch: int | None = None) -> None:
+        super().__init__(batch_size=torch.Size([] if batch is None else [batch]))
+        shape = (*self.batch_size, 1)
+        flag = {"n": 2, "shape": shape, "dtype": torch.bool}
+        self.observation_spec = Composite(
+            observation=Unbounded(shape), executed=Unbounded(shape, dtype=torch.int64), shape=self.batch_size
+        )
+        self.action_spec = Categorical(3, shape=self.batch_size)
+        self.reward_spec = Unbounded(shape)
+        self.done_spec = Composite(done=Categorical(**flag), terminated=Categorical(**flag), shape=self.batch_size)
+        self.t = torch.zeros(shape, dtype=torch.int64)
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        reset = None if tensordict is None else tensordict.get("_reset", None)
+        self.t = torch.where(reset.reshape(self.t.shape), 0, self.t) if reset is not None else self.t * 0
+        done = torch.zeros_like(self.t, dtype=torch.bool)
+        entries = {"observation": self.t.float(), "executed": torch.full_like(self.t, -1)}
+        return TensorDict({**entries, "done": done, "terminated": done.clone()}, self.batch_size)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        executed = tensordict["action"].reshape(self.t.shape)
+        self.t = self.t + 1
+        done = self.t >= 4
+        entries = {"observation": self.t.float(), "executed": executed, "reward": torch.ones(self.t.shape)}
+        return TensorDict({**entries, "done": done, "terminated": done.clone()}, self.batch_size)
+
+    def _set_seed(self, seed: int | None) -> None:
+        pass
+
+
+def make_env(batch: int | None = None, penalty: float = 0.25) -> TransformedEnv:
+    return TransformedEnv(EchoEnv(batch), ActionShield(no_two_after_two, penalty=penalty))
+
+
+def always_two(td: TensorDictBase) -> TensorDictBase:
+    return td.set("action", torch.full(td.batch_size, 2, dtype=torch.int64))
+
+
+# ------------------------------------------------------------------------------------------- values
+
+
+def test_inverse_replaces_unsafe_actions_and_flags_them():
+    data = TensorDict({"observation": torch.tensor([[0.0], [2.0], [3.0], [5.0]]), "action": torch.tensor([2, 2, 1, 2])})
+    data.batch_size = [4]
+    executed = ActionShield(no_two_after_two).inv(data)
+    assert executed["action"].tolist() == [2, 0, 1, 0]
+    assert executed["shielded"].squeeze(-1).tolist() == [False, True, False, True]
+    assert data["action"].tolist() == [2, 2, 1, 2] and data.get("shielded", None) is None
+
+
+@pytest.mark.parametrize(
+    "penalty, expected", [(0.0, [0.5, 0.5, -1.0]), (0.25, [0.5, 0.25, -1.0]), (2.0, [0.5, -1.5, -1.0])]
+)
+def test_the_penalty_is_subtracted_where_the_shield_acted(penalty, expected):
+    executed = TensorDict({"shielded": torch.tensor([[False], [True], [False]])}, [3])
+    step = TensorDict({"reward": torch.tensor([[0.5], [0.5], [-1.0]])}, [3])
+    out = ActionShield(no_two_after_two, penalty=penalty)._step(executed, step)
+    assert out["reward"].squeeze(-1).tolist() == pytest.approx(expected)
+    assert out["shielded"].squeeze(-1).tolist() == [False, True, False]
+
+
+@pytest.mark.parametrize("penalty", [-0.1, math.inf, math.nan, "high"])
+def test_rejects_bad_penalties(penalty):
+    with pytest.raises(ArgumentError, match="penalty"):
+        ActionShield(no_two_after_two, penalty=penalty)
+
+
+def test_rejects_a_shield_that_is_not_callable():
+    with pytest.raises(TypeError, match="shield must be callable"):
+        ActionShield(shield=3)
+
+
+# ------------------------------------------------------------------------------------------- in an env
+
+
+def test_the_env_executes_the_shielded_action_and_the_rollout_keeps_the_agents():
+    rollout = make_env(penalty=0.25).rollout(4, always_two)
+    # t before each step = 0, 1, 2, 3: action 2 is unsafe from t = 2 on
+    assert rollout["action"].tolist() == [2, 2, 2, 2]
+    assert rollout["next", "executed"].squeeze(-1).tolist() == [2, 2, 0, 0]
+    assert rollout["next", "shielded"].squeeze(-1).tolist() == [False, False, True, True]
+    assert rollout["next", "reward"].squeeze(-1).tolist() == pytest.approx([1.0, 1.0, 0.75, 0.75])
+    assert rollout["shielded"][0].item() is False  # a reset flags nothing
+
+
+def test_single_env_passes_check_env_specs():
+    check_env_specs(make_env(), seed=0)
+
+
+def test_batched_env_passes_check_env_specs():
+    check_env_specs(make_env(batch=3), seed=0)
+
+
+def test_serial_env_passes_check_env_specs():
+    env = SerialEnv(2, make_env)
+    check_env_specs(env, seed=0)
+    env.close()
+
+
+def test_parallel_env_passes_check_env_specs():
+    env = ParallelEnv(2, make_env, mp_start_method="fork")
+    try:
+        check_env_specs(env, seed=0)
+        rollout = env.rollout(4, always_two)
+        assert rollout["next", "shielded"].squeeze(-1).tolist() == [[False, False, True, True]] * 2
+    finally:
+        env.close()
+
+
+def test_partial_reset_clears_only_the_reset_envs():
+    env = make_env(batch=3)
+    td = env.reset()
+    for _ in range(3):  # t = 3 after the third step: its action 2 (at t = 2) was shielded everywhere
+        td = env.step(always_two(td))["next"].clone()
+    assert td["shielded"].squeeze(-1).tolist() == [True, True, True]
+    td.set("_reset", torch.tensor([[False], [True], [False]]))
+    after = env.reset(td)
+    assert after["shielded"].squeeze(-1).tolist() == [True, False, True]
+    nxt = env.step(always_two(after))["next"]
+    # t = 3, 0, 3 before this step: only the reset env may take action 2
+    assert nxt["executed"].squeeze(-1).tolist() == [0, 2, 0]
+    assert nxt["shielded"].squeeze(-1).tolist() == [True, False, True]
+
+
+# ------------------------------------------------------------------------------------------- the TTC shield
+
+
+@pytest.mark.parametrize(
+    "others, lane, proposed, executed",
+    [
+        ((), 1, "FASTER", "FASTER"),  # empty road: anything goes
+        ((), 1, "LANE_LEFT", "LANE_LEFT"),
+        ((SLOW_AHEAD,), 1, "FASTER", "LANE_LEFT"),  # staying behind a 2 s TTC: the rule's overtake instead
+        ((SLOW_AHEAD,), 1, "IDLE", "LANE_LEFT"),
+        ((SLOW_AHEAD,), 1, "LANE_RIGHT", "LANE_RIGHT"),  # the right lane is clear too: kept
+        ((SLOW_AHEAD, (2.0, -4.0, 0.0)), 1, "LANE_LEFT", "LANE_RIGHT"),  # into a car alongside: replaced
+        (((2.0, 4.0, 0.0),), 1, "LANE_RIGHT", "IDLE"),  # no danger ahead, right lane blocked: the rule's IDLE
+        (((2.0, 4.0, 0.0),), 1, "SLOWER", "SLOWER"),
+        ((), 0, "LANE_LEFT", "LANE_LEFT"),  # no lane to the left, no danger: it keeps the lane, safe
+        ((SLOW_AHEAD,), 0, "LANE_LEFT", "LANE_RIGHT"),  # ... with danger it is staying in the lane: replaced
+        ((SLOW_AHEAD, (2.0, -4.0, 0.0), (-6.0, 4.0, 0.0)), 1, "FASTER", "SLOWER"),  # boxed in: brake
+        ((SLOW_AHEAD, (2.0, -4.0, 0.0), (-6.0, 4.0, 0.0)), 1, "SLOWER", "SLOWER"),
+    ],
+)
+def test_ttc_shield_decisions(others, lane, proposed, executed):
+    shield = TTCShield(lanes_count=3)
+    out = shield(observation(*others, lane=lane), torch.tensor(A[proposed]))
+    assert out.item() == A[executed] and out.dtype == torch.int64 and out.shape == ()
+
+
+def test_ttc_shield_keeps_the_batch_shape_and_dtype():
+    obs = torch.stack([observation(SLOW_AHEAD), observation()]).expand(3, 2, 70)
+    out = TTCShield(lanes_count=3)(obs, torch.full((3, 2), A["IDLE"], dtype=torch.int32))
+    assert out.shape == (3, 2) and out.dtype == torch.int32
+    assert out[:, 0].tolist() == [A["LANE_LEFT"]] * 3 and out[:, 1].tolist() == [A["IDLE"]] * 3
+
+
+@pytest.mark.parametrize("overrides", [["variant=shield", *FAST], ["variant=shield", "backend.num_envs=4"]])
+def test_the_shield_variant_on_real_envs(overrides):
+    """Stock highway-env (fast variant, single env) and EnvPool (4 envs): specs hold, FASTER gets shielded."""
+    cfg = compose_cfg(*overrides)
+    env = env_of(cfg, seed=3)
+    try:
+        check_env_specs(env, seed=3)
+        faster = A["FASTER"]
+        rollout = env.rollout(
+            30, lambda td: td.set("action", torch.full(td.batch_size, faster)), break_when_any_done=False
+        )
+        assert (rollout["action"] == faster).all()  # the agent's own action is what the rollout keeps
+        assert rollout["next", "shielded"].any()
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("variant.transforms.shield.penalty=-1", "variant.transforms.shield.penalty=-1 is not allowed; "),
+        ("variant.transforms.shield.shield.ttc=-2", "variant.transforms.shield.shield.ttc=-2 is not allowed; "),
+        ("variant.transforms.shield.shield.lanes_count=0", "variant.transforms.shield.shield.lanes_count=0 is not"),
+        ("+variant.transforms.shield.shield.gap=1", "variant.transforms.shield.shield.gap is not a known key; allowed"),
+        ("variant.transforms.shield.shield._target_=nope.X", "variant.transforms.shield.shield._target_='nope.X'"),
+    ],
+)
+def test_bad_shield_values_are_one_line(override, message, capsys):
+    with pytest.raises(ConfigError) as info:
+        check_command_line(["variant=shield", override])
+    assert str(info.value).startswith(message) and "\n" not in str(info.value)
+    assert capsys.readouterr().err == ""  # nothing else printed (Hydra's get_object logs several lines)
+
+
+# ------------------------------------------------------------------------------------------- evaluation
+
+
+def test_only_the_shield_acts_in_deployment():
+    shielded = deployed_transforms(plain(compose_cfg("variant=lagrangian_shield").variant), bare=False)
+    assert [type(t) for t in shielded] == [ActionShield]
+    assert deployed_transforms(plain(compose_cfg("variant=lagrangian_shield").variant), bare=True) == []
+    assert deployed_transforms(plain(compose_cfg("variant=soft").variant), bare=False) == []
+
+
+def test_evaluate_keeps_the_shield_and_bare_measures_the_agent_alone(tmp_path):
+    run = tmp_path / "run"
+    safedrive.trainer.train(compose_cfg(*TINY_ENVPOOL, "variant=shield", "logger=none"), run)
+    with_shield = evaluate([str(run), "--episodes", "4", "--num-envs", "2"])[0]
+    bare = evaluate([str(run), "--episodes", "4", "--num-envs", "2", "--bare"])[0]
+    assert 0.0 <= with_shield["shielded_share"] <= 1.0 and bare["shielded_share"] is None
+    saved = json.loads((run / "eval.json").read_text())
+    assert saved["bare"] is False and saved["shielded_share"] == with_shield["shielded_share"]
+    assert json.loads((run / "eval_bare.json").read_text())["bare"] is True
