@@ -37,9 +37,21 @@ def adam(params: Any, lr: float) -> torch.optim.Adam:
 
 
 def minibatches(data: TensorDictBase, size: int) -> Iterator[TensorDictBase]:
-    """Shuffled minibatches that cover the flat batch once."""
-    for index in torch.randperm(data.shape[0], device=data.device).split(size):
-        yield data[index]
+    """Shuffled minibatches that cover the flat batch once: one shuffle, then contiguous slices of it."""
+    shuffled = data[torch.randperm(data.shape[0], device=data.device)]
+    for start in range(0, data.shape[0], size):
+        yield shuffled[start : start + size]
+
+
+def policy_entropy(actor: Any, data: TensorDictBase, entropy_coeff: float) -> dict[str, torch.Tensor]:
+    """The policy's mean entropy on a batch, and its loss term ``-entropy_coeff * H``, for the logs.
+
+    With ``entropy_coeff = 0`` the loss has no entropy term (it would add nothing to the gradient, and
+    its graph costs time in every minibatch), so the entropy is measured here, once per batch.
+    """
+    with torch.no_grad():
+        entropy = actor.get_dist(data.select("observation")).entropy().mean()
+    return {"entropy": entropy, "loss_entropy": -entropy_coeff * entropy if entropy_coeff else torch.zeros(())}
 
 
 def ppo_update(
@@ -55,8 +67,7 @@ def ppo_update(
     ``advantage`` writes the advantages into the batch: at the start of each pass, or once per batch with
     ``ppo.recompute_advantage=false``. ``extra_loss`` adds loss terms of the agent's own (``loss_<name>``).
     """
-    totals: dict[str, torch.Tensor] = {}
-    updates = 0
+    values: dict[str, list[torch.Tensor]] = {}
     for epoch in range(ppo_cfg.num_epochs):
         if epoch == 0 or ppo_cfg.recompute_advantage:
             with torch.no_grad():
@@ -73,11 +84,13 @@ def ppo_update(
             optimizer.step()
             for key, value in losses.items():
                 if key in LOSS_METRICS or key.startswith("loss_"):
-                    totals[key] = totals.get(key, 0.0) + value.detach()
-            updates += 1
+                    values.setdefault(key, []).append(value.detach())
     check_finite(loss_module, flat[: ppo_cfg.minibatch_size])
+    if not loss_module.entropy_bonus:
+        values |= {key: [value] for key, value in policy_entropy(loss_module.actor_network, flat, 0.0).items()}
     means = {
-        LOSS_METRICS.get(key, f"loss/{key.removeprefix('loss_')}"): float(t / updates) for key, t in totals.items()
+        LOSS_METRICS.get(key, f"loss/{key.removeprefix('loss_')}"): float(torch.stack(v).mean())
+        for key, v in values.items()
     }
     means["optim/lr"] = optimizer.param_groups[0]["lr"]
     return means
@@ -101,7 +114,9 @@ class PPOAgent:
             loss_critic_type=ppo.loss_critic_type,
             normalize_advantage=ppo.normalize_advantage,
             functional=False,  # the networks are called as they are (no functional copies of their parameters)
+            entropy_bonus=ppo.entropy_coeff > 0,  # at 0 the term adds nothing: the entropy is logged per batch
         )
+        self.loss_module.log_explained_variance = False  # not logged; it costs two variances per minibatch
         self.optimizer = adam(self.loss_module.parameters(), ppo.lr)
 
     @property

@@ -55,7 +55,7 @@ def collected(collector: Collector | MultiSyncCollector) -> Iterator[TensorDictB
 def check_loss(loss: torch.Tensor, losses: TensorDictBase) -> None:
     """A minibatch's total loss must be finite before it is backpropagated."""
     if not torch.isfinite(loss):
-        raise NonFiniteError(f"the PPO loss is {float(loss.detach())} ({loss_parts(losses)})")
+        raise NonFiniteError(f"the PPO loss is not finite: {float(loss.detach())} ({loss_parts(losses)})")
 
 
 def check_finite(loss_module: ClipPPOLoss, sample: TensorDictBase) -> None:
