@@ -54,7 +54,7 @@ def test_each_rule_rejects_its_bad_value(overrides, key, allowed):
 
 
 @pytest.mark.parametrize("backend", ["gym", "envpool"])
-@pytest.mark.parametrize("variant", ["baseline", "soft", "hard"])
+@pytest.mark.parametrize("variant", ["baseline", "soft", "hard", "lagrangian", "shield", "lagrangian_shield"])
 def test_the_shipped_configs_are_valid(variant, backend):
     check_config(compose_cfg(f"variant={variant}", f"backend={backend}"))
 
@@ -62,7 +62,11 @@ def test_the_shipped_configs_are_valid(variant, backend):
 @pytest.mark.parametrize(
     "overrides, message",
     [
-        (["variant=sfot"], "variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, soft"),
+        (
+            ["variant=sfot"],
+            "variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, lagrangian_shield, shield, "
+            "soft",
+        ),
         (["-m", "variant=soft,hadr"], "variant='hadr' is not a known variant"),
         (["logger=tensorboard"], "logger='tensorboard' is not a known logger"),
         (["backend=cuda"], "backend='cuda' is not a known backend; allowed: envpool, gym"),
@@ -90,7 +94,11 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["variant=sfot"], "error: variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, soft"),
+        (
+            ["variant=sfot"],
+            "error: variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, lagrangian_shield, "
+            "shield, soft",
+        ),
         (["variant=hard", f"{ST}.collision_penalty=-1"], f"error: {ST}.collision_penalty=-1"),
     ],
 )
