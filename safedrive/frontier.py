@@ -28,6 +28,7 @@ from omegaconf import OmegaConf
 
 from safedrive import plots
 from safedrive.behaviour import behaviour
+from safedrive.config import composed
 from safedrive.errors import ConfigError, OneLineParser
 from safedrive.report import Run, load_runs
 from safedrive.stats import holm, mean_ci, welch_p
@@ -56,8 +57,12 @@ def _flat(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
 def labels(runs: Sequence[Run]) -> dict[Path, str]:
     """Each run's config label: its variant, plus the keys that tell it apart: outside the variant node, those
     that differ between any runs (``obs_norm=True``); inside it, those that differ between runs of that variant
-    (``cost_limit=0.3``)."""
-    configs = {run.path: _flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs}
+    (``cost_limit=0.3``). A key that a run's config lacks (an older run) reads as today's default."""
+    # a key that an older run's config lacks (added since) reads as today's default, not as a difference
+    defaults = {k: v for k, v in _flat(OmegaConf.to_container(composed(), resolve=True)).items() if k[:8] != "variant."}
+    configs = {
+        run.path: defaults | _flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs
+    }
 
     def differ(key: str, among: Sequence[Run]) -> bool:
         return len({str(configs[other.path].get(key)) for other in among}) > 1
