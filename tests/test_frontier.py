@@ -6,6 +6,7 @@ import json
 
 import pytest
 from conftest import TINY_ENVPOOL, compose_cfg
+from omegaconf import OmegaConf
 
 from safedrive.evaluate import main as evaluate
 from safedrive.frontier import build, labels
@@ -45,3 +46,20 @@ def test_configs_of_one_variant_are_told_apart_by_the_keys_they_differ_in(tmp_pa
         train(cfg, tmp_path / f"run{limit}")
     runs = load_runs(tmp_path, [])
     assert sorted(labels(runs).values()) == ["lagrangian cost_limit=0.1", "lagrangian cost_limit=0.3"]
+
+
+def test_a_key_an_older_run_lacks_reads_as_its_default(tmp_path):
+    """A run saved before ``model.obs_norm`` existed groups with today's default (false), not apart from it."""
+    for name, obs_norm in (("new", "false"), ("norm", "true")):
+        train(compose_cfg(*TINY_ENVPOOL, f"model.obs_norm={obs_norm}", "logger=csv"), tmp_path / name)
+    old = tmp_path / "old"
+    train(compose_cfg(*TINY_ENVPOOL, "logger=csv"), old)
+    config = OmegaConf.load(old / "config.yaml")
+    del config.model["obs_norm"]
+    OmegaConf.save(config, old / "config.yaml")
+    names = {path.name: label for path, label in labels(load_runs(tmp_path, [])).items()}
+    assert names == {
+        "new": "baseline obs_norm=False",
+        "old": "baseline obs_norm=False",
+        "norm": "baseline obs_norm=True",
+    }
