@@ -22,6 +22,34 @@ FAST = ["backend=gym", "env.id=highway-fast-v0", "env.config.duration=20"]
 TINY_PPO = ["ppo.total_frames=64", "ppo.frames_per_batch=64", "ppo.minibatch_size=32", "ppo.num_epochs=2"]
 
 
+CONTRACT_ENVS = ("single", "batched", "serial", "parallel")  # TorchRL's transform contract: check_env_specs on each
+
+
+def contract_env(kind: str, make_env):
+    """``make_env`` (a ``batch=None`` factory of a small transformed env) as a single env, a batch of 3, a
+    ``SerialEnv`` or a ``ParallelEnv`` of 2."""
+    from torchrl.envs import ParallelEnv, SerialEnv
+
+    if kind == "batched":
+        return make_env(batch=3)
+    if kind == "serial":
+        return SerialEnv(2, make_env)
+    if kind == "parallel":
+        return ParallelEnv(2, make_env, mp_start_method="fork")
+    return make_env()
+
+
+def check_contract(kind: str, make_env) -> None:
+    """``check_env_specs`` on :func:`contract_env`'s ``kind`` of env."""
+    from torchrl.envs.utils import check_env_specs
+
+    env = contract_env(kind, make_env)
+    try:
+        check_env_specs(env, seed=0)
+    finally:
+        env.close()
+
+
 def compose_cfg(*overrides: str) -> DictConfig:
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         return compose("config", overrides=list(overrides))

@@ -6,10 +6,10 @@ import math
 
 import pytest
 import torch
+from conftest import CONTRACT_ENVS, check_contract, contract_env
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
-from torchrl.envs.utils import check_env_specs
+from torchrl.envs import EnvBase, TransformedEnv
 
 from transforms import SafetyCost
 
@@ -117,24 +117,14 @@ def test_rollout_costs_follow_the_flags():
     assert env.reward_key == "reward"
 
 
-def test_single_env_passes_check_env_specs():
-    check_env_specs(make_env(), seed=0)
+@pytest.mark.parametrize("kind", CONTRACT_ENVS)
+def test_passes_check_env_specs(kind):
+    check_contract(kind, make_env)
 
 
-def test_batched_env_passes_check_env_specs():
-    check_env_specs(make_env(batch=3), seed=0)
-
-
-def test_serial_env_passes_check_env_specs():
-    env = SerialEnv(2, make_env)
-    check_env_specs(env, seed=0)
-    env.close()
-
-
-def test_parallel_env_passes_check_env_specs():
-    env = ParallelEnv(2, make_env, mp_start_method="fork")
+def test_parallel_env_rollout():
+    env = contract_env("parallel", make_env)
     try:
-        check_env_specs(env, seed=0)
         rollout = env.rollout(3)
         assert rollout["next", "cost"].squeeze(-1).tolist() == [[0.5, 1.0, 0.5]] * 2
     finally:

@@ -8,11 +8,11 @@ import math
 
 import pytest
 import torch
-from conftest import FAST, TINY_ENVPOOL, compose_cfg, env_of, plain
+from conftest import CONTRACT_ENVS, FAST, TINY_ENVPOOL, check_contract, compose_cfg, contract_env, env_of, plain
 from tensordict import TensorDict, TensorDictBase
 from test_rule import SLOW_AHEAD, A, observation
 from torchrl.data import Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
+from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import safedrive.trainer
@@ -122,24 +122,14 @@ def test_the_env_executes_the_shielded_action_and_the_rollout_keeps_the_agents()
     assert rollout["shielded"][0].item() is False  # a reset flags nothing
 
 
-def test_single_env_passes_check_env_specs():
-    check_env_specs(make_env(), seed=0)
+@pytest.mark.parametrize("kind", CONTRACT_ENVS)
+def test_passes_check_env_specs(kind):
+    check_contract(kind, make_env)
 
 
-def test_batched_env_passes_check_env_specs():
-    check_env_specs(make_env(batch=3), seed=0)
-
-
-def test_serial_env_passes_check_env_specs():
-    env = SerialEnv(2, make_env)
-    check_env_specs(env, seed=0)
-    env.close()
-
-
-def test_parallel_env_passes_check_env_specs():
-    env = ParallelEnv(2, make_env, mp_start_method="fork")
+def test_parallel_env_rollout():
+    env = contract_env("parallel", make_env)
     try:
-        check_env_specs(env, seed=0)
         rollout = env.rollout(4, always_two)
         assert rollout["next", "shielded"].squeeze(-1).tolist() == [[False, False, True, True]] * 2
     finally:
