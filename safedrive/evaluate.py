@@ -182,8 +182,9 @@ def evaluate_rule(out_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
     env_cfg = composed(["backend=gym"]).env
     env_cfg = OmegaConf.to_container(env_cfg, resolve=True)
     out_dir.mkdir(parents=True, exist_ok=True)
-    policy = rule_actor(int(env_cfg["config"]["lanes_count"]))
-    result = {"run": str(out_dir), "variant": "rule", "train_seed": None, "frames": 0} | measure(env_cfg, policy, args)
+    policy = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc)
+    meta = {"run": str(out_dir), "variant": "rule", "ttc": args.ttc, "train_seed": None, "frames": 0}
+    result = meta | measure(env_cfg, policy, args)
     write_result(out_dir, result, args.stochastic)
     return result
 
@@ -222,6 +223,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--rule", action="store_true", help="evaluate the hand-written reference policy (safedrive.rule) into PATH"
     )
+    parser.add_argument(
+        "--ttc", type=float, default=8.0, help="with --rule: its time-to-collision threshold in seconds (default 8)"
+    )
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument(
         "--bare", action="store_true", help="the agent alone, without its variant's shield (into eval_bare*.json)"
@@ -232,8 +236,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ("--episodes", args.episodes, 1),
         ("--num-envs", args.num_envs, 1),
         ("--video", args.video, 0),
+        ("--ttc", args.ttc, 0),
     ):
-        if value < low:
+        if not value >= low:  # a NaN is refused too
             parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
     if not 0 <= args.seed <= top:

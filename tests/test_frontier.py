@@ -63,3 +63,13 @@ def test_a_key_an_older_run_lacks_reads_as_its_default(tmp_path):
         "old": "baseline obs_norm=False",
         "norm": "baseline obs_norm=True",
     }
+
+
+def test_the_rule_threshold_is_a_flag(tmp_path, capsys):
+    [result] = evaluate([str(tmp_path), "--rule", "--ttc", "12", "--episodes", "4", "--num-envs", "2"])
+    assert result["ttc"] == 12.0 and json.loads((tmp_path / "eval.json").read_text())["ttc"] == 12.0
+    for bad in ("-1", "nan"):
+        with pytest.raises(SystemExit) as info:
+            evaluate([str(tmp_path), "--rule", "--ttc", bad])
+        assert info.value.code == 2
+        assert capsys.readouterr().err.strip().endswith(f"error: --ttc={float(bad)} is not allowed; --ttc must be >= 0")
