@@ -9,7 +9,8 @@ from safedrive.metric_names import EPISODE_METRICS
 
 
 def batch_metrics(data: TensorDictBase) -> dict[str, float]:
-    """Step means over the batch; episode means over the episodes that ended in it (none: left out)."""
+    """Step means over the batch (with a shield: ``train/shielded``, the share of steps it replaced the
+    action); episode means over the episodes that ended in it (none: left out)."""
     step = data["next"]
     done = step["done"].squeeze(-1)
     stats = {
@@ -18,6 +19,9 @@ def batch_metrics(data: TensorDictBase) -> dict[str, float]:
         "train/speed": step["speed"].mean(),
         "train/episodes": done.sum().to(torch.float32),
     }
+    shielded = step.get("shielded", None)  # a shield's interventions (transforms.ActionShield)
+    if shielded is not None:
+        stats["train/shielded"] = shielded.to(torch.float32).mean()
     if done.any():
         for name, key in EPISODE_METRICS.items():
             stats[name] = step[key][done].to(torch.float32).mean()

@@ -20,6 +20,7 @@ from safedrive.config import check_command_line
 from safedrive.errors import ConfigError
 from safedrive.evaluate import deployed_transforms
 from safedrive.evaluate import main as evaluate
+from safedrive.metrics import batch_metrics
 from safedrive.rule import TTCShield
 from transforms import ActionShield
 from transforms._args import ArgumentError
@@ -230,10 +231,23 @@ def test_only_the_shield_acts_in_deployment():
 
 def test_evaluate_keeps_the_shield_and_bare_measures_the_agent_alone(tmp_path):
     run = tmp_path / "run"
-    safedrive.trainer.train(compose_cfg(*TINY_ENVPOOL, "variant=shield", "logger=none"), run)
+    safedrive.trainer.train(compose_cfg(*TINY_ENVPOOL, "variant=shield", "logger=csv"), run)
+    rows = (run / "csv" / "scalars" / "train" / "shielded.csv").read_text().split()
+    assert [int(row.split(",")[0]) for row in rows] == [64, 128]  # one share per batch
+    assert all(0.0 <= float(row.split(",")[1]) <= 1.0 for row in rows)
     with_shield = evaluate([str(run), "--episodes", "4", "--num-envs", "2"])[0]
     bare = evaluate([str(run), "--episodes", "4", "--num-envs", "2", "--bare"])[0]
     assert 0.0 <= with_shield["shielded_share"] <= 1.0 and bare["shielded_share"] is None
     saved = json.loads((run / "eval.json").read_text())
     assert saved["bare"] is False and saved["shielded_share"] == with_shield["shielded_share"]
     assert json.loads((run / "eval_bare.json").read_text())["bare"] is True
+
+
+def test_the_shield_share_of_a_batch_is_logged():
+    flags = torch.tensor([[[True], [False]], [[False], [True]]])  # 2 envs x 2 steps, half of them shielded
+    zeros = torch.zeros(2, 2, 1)
+    step = {"shielded": flags, "done": zeros.bool(), "reward": zeros, "env_reward": zeros, "speed": zeros}
+    data = TensorDict({"next": TensorDict(step, [2, 2])}, [2, 2])
+    assert batch_metrics(data)["train/shielded"] == 0.5
+    del data["next", "shielded"]
+    assert "train/shielded" not in batch_metrics(data)
