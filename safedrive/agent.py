@@ -43,15 +43,15 @@ def minibatches(data: TensorDictBase, size: int) -> Iterator[TensorDictBase]:
         yield shuffled[start : start + size]
 
 
-def policy_entropy(actor: Any, data: TensorDictBase, entropy_coeff: float) -> dict[str, torch.Tensor]:
-    """The policy's mean entropy on a batch, and its loss term ``-entropy_coeff * H``, for the logs.
+def policy_entropy(actor: Any, data: TensorDictBase) -> dict[str, torch.Tensor]:
+    """The policy's mean entropy on a batch, for the logs, when the loss has no entropy term.
 
-    With ``entropy_coeff = 0`` the loss has no entropy term (it would add nothing to the gradient, and
-    its graph costs time in every minibatch), so the entropy is measured here, once per batch.
+    With ``ppo.entropy_coeff`` 0 the term would add nothing to the gradient, and its graph costs time in every
+    minibatch, so the entropy is measured here, once per batch, and the (zero) loss term is logged beside it.
     """
     with torch.no_grad():
         entropy = actor.get_dist(data.select("observation")).entropy().mean()
-    return {"entropy": entropy, "loss_entropy": -entropy_coeff * entropy if entropy_coeff else torch.zeros(())}
+    return {"entropy": entropy, "loss_entropy": torch.zeros(())}
 
 
 def ppo_update(
@@ -87,7 +87,7 @@ def ppo_update(
                     values.setdefault(key, []).append(value.detach())
     check_finite(loss_module, flat[: ppo_cfg.minibatch_size])
     if not loss_module.entropy_bonus:
-        values |= {key: [value] for key, value in policy_entropy(loss_module.actor_network, flat, 0.0).items()}
+        values |= {key: [value] for key, value in policy_entropy(loss_module.actor_network, flat).items()}
     means = {
         LOSS_METRICS.get(key, f"loss/{key.removeprefix('loss_')}"): float(torch.stack(v).mean())
         for key, v in values.items()

@@ -6,9 +6,11 @@ import math
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey, expand_as_right
+from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
+
+from transforms._reset import reset_entry
 
 __all__ = ["SafetyCost"]
 
@@ -85,16 +87,8 @@ class SafetyCost(Transform):
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        out_key = self.out_keys[0]
         zeros = torch.zeros(self.parent.full_observation_spec[self.in_keys[0]].shape, dtype=torch.float32)
-        previous = tensordict.get(out_key, None) if tensordict is not None else None
-        reset = tensordict.get(self.reset_key, None) if tensordict is not None else None
-        if previous is None or reset is None:
-            tensordict_reset.set(out_key, zeros)
-        else:
-            keep = ~expand_as_right(reset.reshape(previous.shape[: reset.ndim]), previous)
-            tensordict_reset.set(out_key, torch.where(keep, previous, zeros))
-        return tensordict_reset
+        return reset_entry(tensordict, tensordict_reset, self.out_keys[0], zeros, self.reset_key)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         collision_spec = observation_spec[self.in_keys[0]]

@@ -6,11 +6,12 @@ from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey, expand_as_right
+from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite
 from torchrl.envs.transforms import Transform
 
 from transforms._args import check_number
+from transforms._reset import reset_entry
 
 __all__ = ["ActionShield"]
 
@@ -107,16 +108,8 @@ class ActionShield(Transform):
         return next_tensordict
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
-        out_key = self.out_keys[0]
         zeros = torch.zeros(self._flag_shape(tensordict_reset), dtype=torch.bool)
-        previous = tensordict.get(out_key, None) if tensordict is not None else None
-        reset = tensordict.get(self.reset_key, None) if tensordict is not None else None
-        if previous is None or reset is None:
-            tensordict_reset.set(out_key, zeros)
-        else:
-            keep = expand_as_right(reset.reshape(previous.shape[: reset.ndim]), previous).logical_not()
-            tensordict_reset.set(out_key, previous & keep)
-        return tensordict_reset
+        return reset_entry(tensordict, tensordict_reset, self.out_keys[0], zeros, self.reset_key)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         observation_spec[self.out_keys[0]] = Categorical(
