@@ -3,10 +3,12 @@
     python benchmarks/floor_ratio.py                    # 35k frames, 3 repeats of each (3 to 6 minutes on 2 cores)
     python benchmarks/floor_ratio.py --frames 200000    # the longer run
     python benchmarks/floor_ratio.py --repeats 1        # a quick check of the harness
+    python benchmarks/floor_ratio.py --frames 200000 --also ppo.compile=true   # also with the compiled loss
 
 Runs, interleaved (the order alternates between repeats, so a drift in the machine's load hits both):
 
 - ``python -m safedrive.train progress=false logger=none ppo.total_frames=N hydra.run.dir=<tmp dir>``;
+- with ``--also OVERRIDE...``, the same safedrive run with those overrides as well;
 - ``python benchmarks/floor.py --frames N``;
 - ``python -m safedrive.train variant=sfot`` (the bad-input error, which must stop within the 1.5 s target).
 
@@ -60,11 +62,12 @@ def timed(name: str, command: list[str], workdir: Path, expect: int = 0) -> Timi
     return Timing(name, wall, usage.ru_utime + usage.ru_stime, last)
 
 
-def safedrive_run(frames: int, workdir: Path, repeat: int) -> Timing:
-    run_dir = workdir / f"safedrive_{repeat}"
-    command = [sys.executable, "-m", "safedrive.train", "progress=false", "logger=none"]
+def safedrive_run(frames: int, workdir: Path, repeat: int, overrides: tuple[str, ...] = ()) -> Timing:
+    name = " ".join(("safedrive", *overrides))
+    run_dir = workdir / f"{name.replace(' ', '_').replace('=', '-')}_{repeat}"
+    command = [sys.executable, "-m", "safedrive.train", "progress=false", "logger=none", *overrides]
     command += [f"ppo.total_frames={frames}", f"hydra.run.dir={run_dir}"]
-    return timed("safedrive", command, workdir)
+    return timed(name, command, workdir)
 
 
 def floor_run(frames: int, workdir: Path) -> Timing:
@@ -75,15 +78,17 @@ def error_run(workdir: Path) -> Timing:
     return timed("variant=sfot", [sys.executable, "-m", "safedrive.train", "variant=sfot"], workdir, expect=2)
 
 
-def measure(frames: int, repeats: int, workdir: Path) -> list[Timing]:
-    """``repeats`` of each run, interleaved; prints each as it ends."""
+def measure(frames: int, repeats: int, workdir: Path, also: tuple[str, ...] = ()) -> list[Timing]:
+    """``repeats`` of each run, interleaved (the order rotates between repeats); prints each as it ends."""
     timings: list[Timing] = []
     for repeat in range(repeats):
-        pair = [partial(safedrive_run, frames, workdir, repeat), partial(floor_run, frames, workdir)]
-        for run in pair if repeat % 2 == 0 else pair[::-1]:
+        runs = [partial(safedrive_run, frames, workdir, repeat), partial(floor_run, frames, workdir)]
+        if also:
+            runs.insert(1, partial(safedrive_run, frames, workdir, repeat, also))
+        shift = repeat % len(runs)
+        for run in [*runs[shift:], *runs[:shift], partial(error_run, workdir)]:
             timings.append(run())
-        timings.append(error_run(workdir))
-        for timing in timings[-3:]:
+        for timing in timings[-len(runs) - 1 :]:
             print(f"  repeat {repeat + 1}: {timing.name}: {timing.wall:.2f} s wall, {timing.cpu:.2f} s CPU", flush=True)
     return timings
 
@@ -98,10 +103,12 @@ def report(timings: list[Timing], frames: int) -> None:
     def median(name: str, field: str) -> float:
         return statistics.median(getattr(t, field) for t in timings if t.name == name)
 
-    print("\n| median | safedrive | floor | safedrive / floor |\n|---|---|---|---|")
-    for field in ("wall", "cpu"):
-        ours, floor = median("safedrive", field), median("floor", field)
-        print(f"| {'CPU' if field == 'cpu' else field} (s) | {ours:.2f} | {floor:.2f} | {ours / floor:.2f}x |")
+    ours = [name for name in dict.fromkeys(t.name for t in timings) if name.startswith("safedrive")]
+    print("\n| median | wall (s) | CPU (s) | wall / floor | CPU / floor |\n|---|---|---|---|---|")
+    floor_wall, floor_cpu = median("floor", "wall"), median("floor", "cpu")
+    for name in [*ours, "floor"]:
+        wall, cpu = median(name, "wall"), median(name, "cpu")
+        print(f"| {name} | {wall:.2f} | {cpu:.2f} | {wall / floor_wall:.2f}x | {cpu / floor_cpu:.2f}x |")
 
     error = median("variant=sfot", "wall")
     verdict = "met" if error <= ERROR_TARGET_S else "missed"
@@ -118,11 +125,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=35_000, help="total frames of each training run")
     parser.add_argument("--repeats", type=int, default=3, help="runs of each program")
+    parser.add_argument("--also", nargs="+", default=[], metavar="OVERRIDE", help="also time safedrive with these")
     args = parser.parse_args()
     if args.frames < 1 or args.repeats < 1:
         parser.error("--frames and --repeats must be positive")
     with tempfile.TemporaryDirectory(prefix="floor_ratio_") as workdir:
-        timings = measure(args.frames, args.repeats, Path(workdir))
+        timings = measure(args.frames, args.repeats, Path(workdir), tuple(args.also))
     report(timings, args.frames)
 
 

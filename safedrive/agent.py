@@ -117,6 +117,8 @@ class PPOAgent:
             entropy_bonus=ppo.entropy_coeff > 0,  # at 0 the term adds nothing: the entropy is logged per batch
         )
         self.loss_module.log_explained_variance = False  # not logged; it costs two variances per minibatch
+        if ppo.compile:
+            self.loss_module.compile()  # in place: compiled on its first call, the same module otherwise
         self.optimizer = adam(self.loss_module.parameters(), ppo.lr)
 
     @property

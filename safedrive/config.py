@@ -76,7 +76,7 @@ def check_job(cfg: DictConfig, overrides: Sequence[str], multirun: bool) -> None
             f"resume={cfg.resume!r} continues one run; to continue a sweep, launch it again with the same "
             "hydra.sweep.dir and each job resumes from its own checkpoint"
         )
-    check_resume(Path(cfg.resume), [o for o in overrides if not o.startswith("resume=")])
+    check_resume(Path(cfg.resume), [o for o in overrides if not o.startswith("resume=")], cfg)
 
 
 def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:

@@ -21,8 +21,9 @@ from safedrive.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.errors import ConfigError
 from safedrive.schema import check_config, describe_error, typed
 
-# May differ on resume: they change the display, the device or the thread count, not the results.
-RESUME_OVERRIDES = ("progress", "device", "torch_threads")
+# May differ on resume: they change the display, the device, the thread count or whether the loss is compiled,
+# not what the run learns (beyond float rounding). A saved config that predates one of them takes this command's.
+RESUME_OVERRIDES = ("progress", "device", "torch_threads", "ppo.compile")
 RESOURCE_KEYS = ("backend.num_threads",)  # capped per job at its CPUs; EnvPool's results do not depend on it
 RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
 
@@ -30,7 +31,7 @@ RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
 def config_difference(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> str | None:
     """The first key where two plain configs differ, as ``key: saved there, current here``; None if equal."""
     for key in sorted(set(saved) | set(current), key=str):
-        if (not prefix and key in (*RESUME_OVERRIDES, "resume")) or f"{prefix}{key}" in RESOURCE_KEYS:
+        if f"{prefix}{key}" in (*RESUME_OVERRIDES, "resume", *RESOURCE_KEYS):
             continue
         a, b = saved.get(key, "<absent>"), current.get(key, "<absent>")
         if isinstance(a, Mapping) and isinstance(b, Mapping):
@@ -42,7 +43,14 @@ def config_difference(saved: Mapping[str, Any], current: Mapping[str, Any], pref
     return None
 
 
-def check_resume(run_dir: Path, overrides: Sequence[str]) -> None:
+def with_current(saved: DictConfig, cfg: DictConfig) -> DictConfig:
+    """``saved`` with this command's value of each key that may differ on resume (:data:`RESUME_OVERRIDES`)."""
+    for key in RESUME_OVERRIDES:
+        OmegaConf.update(saved, key, OmegaConf.select(cfg, key), force_add=True)
+    return saved
+
+
+def check_resume(run_dir: Path, overrides: Sequence[str], cfg: DictConfig) -> None:
     """``resume=<run_dir>`` needs a checkpoint and a saved config there, and no overrides that change results."""
     if not (run_dir / CHECKPOINT).is_file():
         raise ConfigError(f"resume={str(run_dir)!r}: no {CHECKPOINT} in {run_dir}")
@@ -55,7 +63,7 @@ def check_resume(run_dir: Path, overrides: Sequence[str]) -> None:
             f"(allowed with resume: {', '.join(RESUME_OVERRIDES)})"
         )
     try:
-        check_config(typed(OmegaConf.load(run_dir / "config.yaml")))
+        check_config(typed(with_current(OmegaConf.load(run_dir / "config.yaml"), cfg)))
     except ConfigError as error:
         raise ConfigError(f"resume={str(run_dir)!r}: its config.yaml: {error}") from None
     except Exception as error:  # a config.yaml that is not one of this safedrive's
@@ -63,10 +71,8 @@ def check_resume(run_dir: Path, overrides: Sequence[str]) -> None:
 
 
 def resume_config(cfg: DictConfig, run_dir: Path) -> DictConfig:
-    """The saved config of ``run_dir``, with this command's progress, device and thread settings."""
-    saved = OmegaConf.load(run_dir / "config.yaml")
-    for key in RESUME_OVERRIDES:
-        saved[key] = cfg[key]
+    """The saved config of ``run_dir``, with this command's values of :data:`RESUME_OVERRIDES`."""
+    saved = with_current(OmegaConf.load(run_dir / "config.yaml"), cfg)
     saved.resume = None
     return typed(saved)
 

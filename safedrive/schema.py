@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import shutil
 import typing
 from dataclasses import dataclass, field
 from typing import Any
@@ -90,6 +91,11 @@ PPO_RANGES = {
 }
 
 
+# torch.compile on CPU builds its kernels with one of these (torch._inductor looks for them on PATH).
+CXX_COMPILERS = ("g++", "c++", "clang++")
+COMPILERS = ", ".join(CXX_COMPILERS) + " on PATH"
+
+
 @dataclass
 class PPOConfig:
     total_frames: int = MISSING
@@ -106,6 +112,7 @@ class PPOConfig:
     normalize_advantage: bool = MISSING
     max_grad_norm: float = MISSING
     recompute_advantage: bool = MISSING
+    compile: bool = MISSING
 
     def __post_init__(self) -> None:
         check_table(self, "ppo", PPO_RANGES)
@@ -115,6 +122,8 @@ class PPOConfig:
             self.frames_per_batch,
             f"a multiple of ppo.minibatch_size={self.minibatch_size}",
         )
+        compiler = any(shutil.which(name) for name in CXX_COMPILERS)
+        require(not self.compile or compiler, "ppo.compile", True, f"false without a C++ compiler ({COMPILERS})")
 
 
 @dataclass

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 
@@ -165,3 +166,14 @@ def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_p
     with pytest.raises(ConfigError, match=r"drop ppo.lr=1 \(allowed with resume: progress, device, torch_threads\)"):
         check_command_line([f"resume={tmp_path}", "ppo.lr=1"])
     assert check_command_line([f"resume={tmp_path}", "progress=false"]) == 1
+
+
+def test_compile_needs_a_cxx_compiler_and_says_so(monkeypatch):
+    assert check_command_line(["ppo.compile=true"])  # this machine has one
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(ConfigError) as info:
+        check_command_line(["ppo.compile=true"])
+    assert str(info.value) == (
+        "ppo.compile=True is not allowed; ppo.compile must be false without a C++ compiler (g++, c++, clang++ on PATH)"
+    )
+    assert check_command_line(["ppo.compile=false"])

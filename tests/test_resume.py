@@ -18,6 +18,7 @@ import torch
 from omegaconf import OmegaConf
 
 from safedrive.checkpoint import load_checkpoint, rng_state, set_rng_state
+from safedrive.config import check_command_line
 from safedrive.errors import ConfigError
 from safedrive.loggers import wandb_steps
 from safedrive.recorder import repair_logs, truncate_csv
@@ -129,6 +130,25 @@ def test_a_checkpoint_of_another_config_is_not_resumed(killed, tmp_path):
     cfg.ppo.lr = 1e-3
     with pytest.raises(ConfigError, match=r"holds a checkpoint of another config \(ppo.lr: 0.0003 there, 0.001 here\)"):
         train(cfg, run)
+
+
+def test_a_run_saved_before_ppo_compile_existed_resumes_both_ways(killed, tmp_path):
+    """An older run's config.yaml and checkpoint lack ``ppo.compile``; it may differ on resume, so both resume."""
+    _, snapshot, kept = killed
+    run = shutil.copytree(snapshot, tmp_path / "run")
+    saved = OmegaConf.load(run / "config.yaml")
+    del saved.ppo["compile"]
+    OmegaConf.save(saved, run / "config.yaml")
+    state = load_checkpoint(run / "checkpoint.pt")
+    del state["config"]["ppo"]["compile"]
+    torch.save(state, run / "checkpoint.pt")
+    assert check_command_line([f"resume={run}", "ppo.compile=false"]) == 1  # resume=<run>
+    with pytest.raises(ConfigError, match=r"drop ppo\.lr=1"):
+        check_command_line([f"resume={run}", "ppo.lr=1"])
+    current = OmegaConf.merge(saved, {"ppo": {"compile": False}})
+    rows = train(current, run)  # a relaunched sweep's job: the checkpoint of the same config continues
+    assert len(rows) == (TOTAL - kept) // BATCH
+    assert load_checkpoint(run / "checkpoint.pt")["config"]["ppo"]["compile"] is False
 
 
 def test_a_run_killed_before_its_first_checkpoint_cannot_be_resumed_and_starts_again(tmp_path):
