@@ -13,6 +13,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.collectors import Collector
 from torchrl.envs import ExplorationType
+from tqdm import tqdm
 
 STEP_KEYS = ("action", ("next", "shielded"))  # what run_episodes keeps of every step
 STEPS_PER_BATCH = 32  # policy steps per env in each collected batch: a highway-v0 episode is at most 100
@@ -25,11 +26,13 @@ def run_episodes(
     num_envs: int,
     seed: int,
     exploration: ExplorationType = ExplorationType.DETERMINISTIC,
+    desc: str | None = None,
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """The last step (``"next"``) of each of ``count`` episodes, and every step of those episodes: the
     agent's ``action``, and ``("next", "shielded")`` where a shield (:class:`transforms.ActionShield`) ran.
 
-    Env ``i`` contributes its first ``count // num_envs`` (+1) episodes.
+    Env ``i`` contributes its first ``count // num_envs`` (+1) episodes. With ``desc``, a progress bar
+    (episodes done, rate and ETA) goes to stderr under that name.
     """
     quota = [count // num_envs + (i < count % num_envs) for i in range(num_envs)]
     torch.manual_seed(seed)
@@ -45,6 +48,7 @@ def run_episodes(
     collector.reset()
     ends: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]
     steps: list[TensorDictBase] = []
+    progress = tqdm(total=count, desc=desc, unit="episode", mininterval=10, disable=desc is None)
     try:
         for data in collector:
             data = data.reshape(num_envs, -1)
@@ -56,8 +60,10 @@ def run_episodes(
                 stop = int(done[need - 1]) + 1 if len(done) >= need else len(env_steps)
                 ends[i].append(env_steps["next"][done[:need]])
                 steps.append(env_steps[:stop].select(*STEP_KEYS, strict=False))
+            progress.update(sum(len(chunk) for chunks in ends for chunk in chunks) - progress.n)
             if all(sum(len(chunk) for chunk in ends[i]) >= quota[i] for i in range(num_envs)):
                 break
     finally:
+        progress.close()
         collector.shutdown()
     return torch.cat([chunk for chunks in ends for chunk in chunks]), torch.cat(steps)

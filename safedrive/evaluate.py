@@ -102,14 +102,15 @@ def deployed_transforms(variant: dict[str, Any], bare: bool) -> list[Any]:
 
 
 def measure(
-    env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace, transforms: Sequence[Any] = ()
+    env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace, transforms: Sequence[Any] = (), desc: str = ""
 ) -> dict[str, Any]:
     """``args.episodes`` episodes of ``policy`` on the plain task (with the deployed ``transforms`` only, e.g.
-    a shield): metrics, crash attribution, action shares and the shield's share of steps."""
+    a shield): metrics, crash attribution, action shares and the shield's share of steps. ``desc`` names the
+    progress bar."""
     num_envs = 1 if args.backend == "gym" else args.num_envs
     env_fn = partial(make_env, env_cfg, eval_backend(args.backend, num_envs), transforms)
     exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
-    last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration)
+    last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration, desc or None)
     actions = steps["action"].reshape(-1)
     shielded = steps.get(("next", "shielded"), None)
     episodes = episode_columns(last)
@@ -167,7 +168,8 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
         "frames": state["frames"],
         "bare": args.bare,
     }
-    result = meta | measure(cfg["env"], actor, args, deployed_transforms(cfg["variant"], args.bare))
+    transforms = deployed_transforms(cfg["variant"], args.bare)
+    result = meta | measure(cfg["env"], actor, args, transforms, f"{run_dir.name} ({args.backend})")
     if args.video:
         videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
         result["videos"] = [str(path) for path in videos]
@@ -184,7 +186,7 @@ def evaluate_rule(out_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
     out_dir.mkdir(parents=True, exist_ok=True)
     policy = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc)
     meta = {"run": str(out_dir), "variant": "rule", "ttc": args.ttc, "train_seed": None, "frames": 0}
-    result = meta | measure(env_cfg, policy, args)
+    result = meta | measure(env_cfg, policy, args, desc=f"rule ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result
 

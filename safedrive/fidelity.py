@@ -74,9 +74,11 @@ def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
     return act
 
 
-def episodes(env_fn: Callable[[], Any], policy: Callable, count: int, seed: int) -> dict[str, torch.Tensor]:
-    """Per-episode statistics of ``count`` episodes on a one-env backend."""
-    last, _ = run_episodes(env_fn, policy, count, num_envs=1, seed=seed)
+def episodes(
+    env_fn: Callable[[], Any], policy: Callable, count: int, seed: int, desc: str | None = None
+) -> dict[str, torch.Tensor]:
+    """Per-episode statistics of ``count`` episodes on a one-env backend (``desc``: its progress bar's name)."""
+    last, _ = run_episodes(env_fn, policy, count, num_envs=1, seed=seed, desc=desc)
     length = last["step_count"].reshape(-1).to(torch.float64)
     return {
         "episode length": length,
@@ -99,7 +101,7 @@ def compare(
         results = {}
         for backend, backend_cfg in backends.items():
             env_fn = partial(make_env, env_cfg, backend_cfg)  # the plain task: no safety transforms
-            results[backend] = episodes(env_fn, policy, count, seed)
+            results[backend] = episodes(env_fn, policy, count, seed, f"{name} ({backend})")
         for metric in METRICS:
             row: dict[str, Any] = {"policy": name, "metric": metric}
             for backend, values in results.items():

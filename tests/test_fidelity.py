@@ -10,7 +10,7 @@ from safedrive.backends import EnvPoolBackend, GymBackend
 from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown
 
 
-def test_both_backends_agree_on_a_small_sample():
+def test_both_backends_agree_on_a_small_sample(capsys):
     env_cfg = plain(compose_cfg("env.id=highway-fast-v0", "env.config.duration=20").env)
     backends = {
         "gym": GymBackend(name="gym", num_workers=1),
@@ -30,6 +30,10 @@ def test_both_backends_agree_on_a_small_sample():
     assert 15 < speed["gym"][0] < 35 and 15 < speed["envpool"][0] < 35
     table = markdown(rows, list(backends))
     assert table.count("\n") == len(rows) + 1 and "| idle | crash rate |" in table
+    progress = capsys.readouterr().err  # one bar per policy and backend, with the episodes done
+    for policy in policies:
+        for backend in backends:
+            assert f"{policy} ({backend}): 100%" in progress and "12/12" in progress
 
 
 def test_a_trained_checkpoint_loads_as_a_deterministic_policy(tmp_path):
