@@ -29,6 +29,7 @@ from tensordict import TensorDict
 from torch.distributions import Categorical
 from torchrl.objectives import ClipPPOLoss
 
+from safedrive.agent import ppo_loss
 from safedrive.config import composed
 from safedrive.models import make_actor, make_critic
 
@@ -36,22 +37,9 @@ OBS_DIM, N_ACTIONS, MINIBATCH = 70, 5, 256
 
 
 def pipeline_loss(ppo: Any, model: Any) -> ClipPPOLoss:
-    """The loss module as ``safedrive.agent.PPOAgent.build`` makes it."""
+    """The loss module as ``safedrive.agent.PPOAgent.build`` makes it (before ``ppo.compile``)."""
     actor = make_actor(OBS_DIM, N_ACTIONS, model.hidden_sizes, model.activation)
-    critic = make_critic(OBS_DIM, model.hidden_sizes, model.activation)
-    loss = ClipPPOLoss(
-        actor,
-        critic,
-        clip_epsilon=ppo.clip_epsilon,
-        entropy_coeff=ppo.entropy_coeff,
-        critic_coeff=ppo.critic_coeff,
-        loss_critic_type=ppo.loss_critic_type,
-        normalize_advantage=ppo.normalize_advantage,
-        functional=False,
-        entropy_bonus=ppo.entropy_coeff > 0,
-    )
-    loss.log_explained_variance = False
-    return loss
+    return ppo_loss(actor, make_critic(OBS_DIM, model.hidden_sizes, model.activation), ppo)
 
 
 def minibatch() -> TensorDict:

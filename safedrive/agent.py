@@ -96,6 +96,23 @@ def ppo_update(
     return means
 
 
+def ppo_loss(actor: Any, critic: Any, ppo: Any) -> ClipPPOLoss:
+    """TorchRL's ``ClipPPOLoss`` with the ``ppo`` group's coefficients, set up for the update loop above."""
+    loss = ClipPPOLoss(
+        actor_network=actor,
+        critic_network=critic,
+        clip_epsilon=ppo.clip_epsilon,
+        entropy_coeff=ppo.entropy_coeff,
+        critic_coeff=ppo.critic_coeff,
+        loss_critic_type=ppo.loss_critic_type,
+        normalize_advantage=ppo.normalize_advantage,
+        functional=False,  # the networks are called as they are (no functional copies of their parameters)
+        entropy_bonus=ppo.entropy_coeff > 0,  # at 0 the term adds nothing: the entropy is logged per batch
+    )
+    loss.log_explained_variance = False  # not logged; it costs two variances per minibatch
+    return loss
+
+
 class PPOAgent:
     """PPO with the ``ppo`` config group's hyperparameters (the paper's agent); it takes no keys of its own."""
 
@@ -105,18 +122,7 @@ class PPOAgent:
         self.actor = make_actor(obs_dim, n_actions, model.hidden_sizes, model.activation, model.obs_norm).to(device)
         self.critic = make_critic(obs_dim, model.hidden_sizes, model.activation, obs_norm=model.obs_norm).to(device)
         self.advantage = GAE(gamma=ppo.gamma, lmbda=ppo.gae_lambda, value_network=self.critic, average_gae=False)
-        self.loss_module = ClipPPOLoss(
-            actor_network=self.actor,
-            critic_network=self.critic,
-            clip_epsilon=ppo.clip_epsilon,
-            entropy_coeff=ppo.entropy_coeff,
-            critic_coeff=ppo.critic_coeff,
-            loss_critic_type=ppo.loss_critic_type,
-            normalize_advantage=ppo.normalize_advantage,
-            functional=False,  # the networks are called as they are (no functional copies of their parameters)
-            entropy_bonus=ppo.entropy_coeff > 0,  # at 0 the term adds nothing: the entropy is logged per batch
-        )
-        self.loss_module.log_explained_variance = False  # not logged; it costs two variances per minibatch
+        self.loss_module = ppo_loss(self.actor, self.critic, ppo)
         if ppo.compile:
             self.loss_module.compile()  # in place: compiled on its first call, the same module otherwise
         self.optimizer = adam(self.loss_module.parameters(), ppo.lr)

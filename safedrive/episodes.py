@@ -47,21 +47,23 @@ def run_episodes(
     collector.set_seed(seed)
     collector.reset()
     ends: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]
+    ended = [0] * num_envs  # episodes kept of each env
     steps: list[TensorDictBase] = []
     progress = tqdm(total=count, desc=desc, unit="episode", mininterval=10, disable=desc is None)
     try:
         for data in collector:
             data = data.reshape(num_envs, -1)
             for i, env_steps in enumerate(data):
-                need = quota[i] - sum(len(chunk) for chunk in ends[i])
+                need = quota[i] - ended[i]
                 if need <= 0:
                     continue
                 done = env_steps["next", "done"].reshape(-1).nonzero().squeeze(-1)
                 stop = int(done[need - 1]) + 1 if len(done) >= need else len(env_steps)
                 ends[i].append(env_steps["next"][done[:need]])
+                ended[i] += min(need, len(done))
                 steps.append(env_steps[:stop].select(*STEP_KEYS, strict=False))
-            progress.update(sum(len(chunk) for chunks in ends for chunk in chunks) - progress.n)
-            if all(sum(len(chunk) for chunk in ends[i]) >= quota[i] for i in range(num_envs)):
+            progress.update(sum(ended) - progress.n)
+            if all(got >= want for got, want in zip(ended, quota, strict=True)):
                 break
     finally:
         progress.close()

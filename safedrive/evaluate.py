@@ -102,7 +102,11 @@ def deployed_transforms(variant: dict[str, Any], bare: bool) -> list[Any]:
 
 
 def measure(
-    env_cfg: dict[str, Any], policy: Any, args: argparse.Namespace, transforms: Sequence[Any] = (), desc: str = ""
+    env_cfg: dict[str, Any],
+    policy: Any,
+    args: argparse.Namespace,
+    transforms: Sequence[Any] = (),
+    desc: str | None = None,
 ) -> dict[str, Any]:
     """``args.episodes`` episodes of ``policy`` on the plain task (with the deployed ``transforms`` only, e.g.
     a shield): metrics, crash attribution, action shares and the shield's share of steps. ``desc`` names the
@@ -110,7 +114,7 @@ def measure(
     num_envs = 1 if args.backend == "gym" else args.num_envs
     env_fn = partial(make_env, env_cfg, eval_backend(args.backend, num_envs), transforms)
     exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
-    last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration, desc or None)
+    last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration, desc)
     actions = steps["action"].reshape(-1)
     shielded = steps.get(("next", "shielded"), None)
     episodes = episode_columns(last)

@@ -93,7 +93,6 @@ PPO_RANGES = {
 
 # torch.compile on CPU builds its kernels with one of these (torch._inductor looks for them on PATH).
 CXX_COMPILERS = ("g++", "c++", "clang++")
-COMPILERS = ", ".join(CXX_COMPILERS) + " on PATH"
 
 
 @dataclass
@@ -122,8 +121,9 @@ class PPOConfig:
             self.frames_per_batch,
             f"a multiple of ppo.minibatch_size={self.minibatch_size}",
         )
-        compiler = any(shutil.which(name) for name in CXX_COMPILERS)
-        require(not self.compile or compiler, "ppo.compile", True, f"false without a C++ compiler ({COMPILERS})")
+        if self.compile:  # PATH is searched only when asked for
+            found = any(shutil.which(name) for name in CXX_COMPILERS)
+            require(found, "ppo.compile", True, f"false without a C++ compiler ({', '.join(CXX_COMPILERS)} on PATH)")
 
 
 @dataclass
