@@ -11,7 +11,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.collectors import Collector
+from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import ExplorationType
 from tqdm import tqdm
 
@@ -27,23 +27,23 @@ def run_episodes(
     seed: int,
     exploration: ExplorationType = ExplorationType.DETERMINISTIC,
     desc: str | None = None,
+    processes: bool = False,
 ) -> tuple[TensorDictBase, TensorDictBase]:
     """The last step (``"next"``) of each of ``count`` episodes, and every step of those episodes: the
     agent's ``action``, and ``("next", "shielded")`` where a shield (:class:`transforms.ActionShield`) ran.
 
-    Env ``i`` contributes its first ``count // num_envs`` (+1) episodes. With ``desc``, a progress bar
+    Env ``i`` contributes its first ``count // num_envs`` (+1) episodes. With ``processes``, ``env_fn``
+    makes one env and ``num_envs`` worker processes each step one (each its own seed, derived from ``seed``);
+    without, ``env_fn`` makes a batch of ``num_envs`` envs in this process. With ``desc``, a progress bar
     (episodes done, rate and ETA) goes to stderr under that name.
     """
     quota = [count // num_envs + (i < count % num_envs) for i in range(num_envs)]
     torch.manual_seed(seed)
-    collector = Collector(
-        env_fn,
-        policy,
-        frames_per_batch=num_envs * STEPS_PER_BATCH,
-        total_frames=-1,
-        exploration_type=exploration,
-        auto_register_policy_transforms=False,
-    )
+    common = {"frames_per_batch": num_envs * STEPS_PER_BATCH, "total_frames": -1, "exploration_type": exploration}
+    if processes and num_envs > 1:
+        collector = MultiSyncCollector([env_fn] * num_envs, policy, cat_results="stack", **common)
+    else:
+        collector = Collector(env_fn, policy, auto_register_policy_transforms=False, **common)
     collector.set_seed(seed)
     collector.reset()
     ends: list[list[TensorDictBase]] = [[] for _ in range(num_envs)]

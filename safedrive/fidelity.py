@@ -3,6 +3,7 @@
     python -m safedrive.fidelity                                  # 100 episodes per policy and backend
     python -m safedrive.fidelity --episodes 30 --policies idle random
     python -m safedrive.fidelity --checkpoint outputs/runs/<run>/checkpoint.pt
+    python -m safedrive.fidelity --policies slower --episodes 200 --gym-workers 2   # stock env on 2 cores
 
 Both backends run the same env config (``conf/env``) and the same policies:
 
@@ -75,10 +76,11 @@ def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
 
 
 def episodes(
-    env_fn: Callable[[], Any], policy: Callable, count: int, seed: int, desc: str | None = None
+    env_fn: Callable[[], Any], policy: Callable, count: int, seed: int, desc: str | None = None, workers: int = 1
 ) -> dict[str, torch.Tensor]:
-    """Per-episode statistics of ``count`` episodes on a one-env backend (``desc``: its progress bar's name)."""
-    last, _ = run_episodes(env_fn, policy, count, num_envs=1, seed=seed, desc=desc)
+    """Per-episode statistics of ``count`` episodes of a one-env ``env_fn``, stepped in ``workers``
+    processes (``desc``: its progress bar's name)."""
+    last, _ = run_episodes(env_fn, policy, count, workers, seed, desc=desc, processes=True)
     length = last["step_count"].reshape(-1).to(torch.float64)
     return {
         "episode length": length,
@@ -94,14 +96,17 @@ def compare(
     policies: Mapping[str, Callable],
     count: int,
     seed: int,
+    gym_workers: int = 1,
 ) -> list[dict[str, Any]]:
-    """One row per (policy, metric): each backend's (mean, low, high), the episode counts and the overlap."""
+    """One row per (policy, metric): each backend's (mean, low, high), the episode counts and the overlap.
+    The gym backend's episodes are spread over ``gym_workers`` processes."""
     rows = []
     for name, policy in policies.items():
         results = {}
         for backend, backend_cfg in backends.items():
             env_fn = partial(make_env, env_cfg, backend_cfg)  # the plain task: no safety transforms
-            results[backend] = episodes(env_fn, policy, count, seed, f"{name} ({backend})")
+            workers = gym_workers if isinstance(backend_cfg, GymBackend) else 1
+            results[backend] = episodes(env_fn, policy, count, seed, f"{name} ({backend})", workers)
         for metric in METRICS:
             row: dict[str, Any] = {"policy": name, "metric": metric}
             for backend, values in results.items():
@@ -129,7 +134,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--checkpoint", type=Path, help="also compare this run's trained policy")
     parser.add_argument("--env-id", default="highway-v0")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--gym-workers", type=int, default=1, help="processes that step the gym backend's episodes")
     args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be at least 1, got {args.episodes}")
+    if args.gym_workers < 1:
+        parser.error(f"--gym-workers must be at least 1, got {args.gym_workers}")
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
     if not args.policies and args.checkpoint is None:
@@ -148,7 +158,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         policies[name] = RandomPolicy(args.seed) if name == "random" else ConstantPolicy(META_ACTIONS[name])
     if args.checkpoint is not None:
         policies["trained"] = load_policy(args.checkpoint)
-    rows = compare(env_cfg, backends, policies, args.episodes, args.seed)
+    rows = compare(env_cfg, backends, policies, args.episodes, args.seed, args.gym_workers)
     counts = ", ".join(
         f"{row['policy']}: {row['gym episodes']} / {row['envpool episodes']}" for row in rows[:: len(METRICS)]
     )
