@@ -58,3 +58,21 @@ def test_fidelity_cli_rejects_a_missing_checkpoint(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["--checkpoint", str(tmp_path / "nope.pt")])
     assert "is not a file" in capsys.readouterr().err
+
+
+def test_gym_episodes_spread_over_worker_processes():
+    """Two worker processes: 3 + 2 whole episodes, the workers play different episodes, and the same seed
+    plays the same ones again."""
+    from functools import partial
+
+    from safedrive.envs import make_env
+    from safedrive.episodes import run_episodes
+
+    env_cfg = plain(compose_cfg("env.id=highway-fast-v0", "env.config.duration=20").env)
+    env_fn = partial(make_env, env_cfg, GymBackend(name="gym", num_workers=1))
+    spread, steps = run_episodes(env_fn, ConstantPolicy(1), 5, num_envs=2, seed=3, processes=True)
+    again, _ = run_episodes(env_fn, ConstantPolicy(1), 5, num_envs=2, seed=3, processes=True)
+    assert spread.shape == (5,) and bool(spread["done"].all())
+    assert int(spread["step_count"].sum()) == steps.numel()  # every step of the 5 episodes, none after
+    assert not torch.equal(spread["observation"][3], spread["observation"][0])  # worker 1's first, worker 0's
+    assert torch.equal(spread["observation"], again["observation"])
