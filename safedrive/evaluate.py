@@ -4,6 +4,8 @@
     python -m safedrive.evaluate outputs/multirun/<time>            # every run of a sweep
     python -m safedrive.evaluate <run> --stochastic --backend gym --episodes 30
     python -m safedrive.evaluate <run> --video 3                    # also 3 episodes to mp4 (gym backend)
+    python -m safedrive.evaluate outputs/reference/rule --rule      # the hand-written reference policy
+    python -m safedrive.evaluate <dir> --rule --constant slower --shield   # SLOWER throughout, behind the shield
 
 Each run is evaluated on the plain task: the run's env config with no safety transform, so that every
 variant is measured on the same thing. The policy is deterministic (the most likely meta-action) unless
@@ -45,6 +47,7 @@ from safedrive.config import composed
 from safedrive.envs import make_env
 from safedrive.episodes import run_episodes
 from safedrive.errors import ConfigError, OneLineParser
+from safedrive.fidelity import META_ACTIONS, ConstantPolicy
 from safedrive.metric_names import EVAL_METRICS as METRICS
 from safedrive.rule import rule_actor
 from safedrive.runs import find_runs, load_actor, policy_shape
@@ -184,13 +187,21 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
 
 
 def evaluate_rule(out_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
-    """The hand-written reference (:mod:`safedrive.rule`) on the default env config, into ``out_dir/eval.json``."""
-    env_cfg = composed(["backend=gym"]).env
-    env_cfg = OmegaConf.to_container(env_cfg, resolve=True)
+    """A reference policy on the default env config, into ``out_dir/eval.json``: the hand-written rule
+    (:mod:`safedrive.rule`), or with ``--constant`` one meta-action throughout; with ``--shield``, behind the
+    shield variant's shield (``conf/variant/shield.yaml``)."""
+    cfg = OmegaConf.to_container(composed(["backend=gym", "variant=shield"]), resolve=True)
+    env_cfg = cfg["env"]
     out_dir.mkdir(parents=True, exist_ok=True)
-    policy = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc)
-    meta = {"run": str(out_dir), "variant": "rule", "ttc": args.ttc, "train_seed": None, "frames": 0}
-    result = meta | measure(env_cfg, policy, args, desc=f"rule ({args.backend})")
+    if args.constant is None:
+        policy, name = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc), "rule"
+    else:
+        policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
+    transforms = deployed_transforms(cfg["variant"], False)
+    variant = f"{name} + shield" if args.shield else name
+    ttc = args.ttc if args.constant is None else None
+    meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
+    result = meta | measure(env_cfg, policy, args, transforms if args.shield else (), f"{variant} ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result
 
@@ -232,6 +243,10 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--ttc", type=float, default=8.0, help="with --rule: its time-to-collision threshold in seconds (default 8)"
     )
+    parser.add_argument(
+        "--constant", choices=sorted(META_ACTIONS), help="with --rule: this meta-action throughout, not the rule"
+    )
+    parser.add_argument("--shield", action="store_true", help="with --rule: behind the shield variant's shield")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument(
         "--bare", action="store_true", help="the agent alone, without its variant's shield (into eval_bare*.json)"
@@ -246,6 +261,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     ):
         if not value >= low:  # a NaN is refused too
             parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
+    if not args.rule and (args.constant is not None or args.shield):
+        parser.error("--constant and --shield describe a reference policy: give --rule as well")
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
     if not 0 <= args.seed <= top:
         parser.error(f"--seed={args.seed} is not allowed; --seed must be in [0, {top}]")

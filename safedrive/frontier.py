@@ -126,7 +126,9 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, reference: Mapping[st
     if reference is not None:
         m = reference["metrics"]
         cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in COLUMNS]
-        lines.append(f"| rule (reference, {reference['episodes']} episodes) | - | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {reference['variant']} (reference, {reference['episodes']} episodes) | - | " + " | ".join(cells) + " |"
+        )
     return lines
 
 

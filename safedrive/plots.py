@@ -157,7 +157,7 @@ def frontier_figure(
             marker="*",
             markersize=11,
             capsize=3,
-            label=f"rule reference ({reference['episodes']} episodes)",
+            label=f"{reference['variant']} reference ({reference['episodes']} episodes)",
         )
     _finish(fig, ax, path, "collisions per 100 km (lower is safer)", "env return per episode")
 

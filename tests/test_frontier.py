@@ -9,7 +9,7 @@ from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
 
 from safedrive.evaluate import main as evaluate
-from safedrive.frontier import build, labels
+from safedrive.frontier import build, labels, table
 from safedrive.report import load_runs
 from safedrive.trainer import train
 
@@ -73,3 +73,22 @@ def test_the_rule_threshold_is_a_flag(tmp_path, capsys):
             evaluate([str(tmp_path), "--rule", "--ttc", bad])
         assert info.value.code == 2
         assert capsys.readouterr().err.strip().endswith(f"error: --ttc={float(bad)} is not allowed; --ttc must be >= 0")
+
+
+def test_a_constant_meta_action_behind_the_shield_is_a_reference(tmp_path, capsys):
+    """``--constant slower --shield``: every proposed action is SLOWER, the shield replaces some, and the
+    frontier names the reference by what it is."""
+    [result] = evaluate(
+        [str(tmp_path), "--rule", "--constant", "slower", "--shield", "--episodes", "6", "--num-envs", "3"]
+    )
+    assert result["variant"] == "slower + shield" and result["ttc"] is None
+    assert result["action_shares"]["SLOWER"] == 1.0 and result["shielded_share"] is not None
+    [alone] = evaluate(
+        [str(tmp_path / "alone"), "--rule", "--constant", "slower", "--episodes", "6", "--num-envs", "3"]
+    )
+    assert alone["variant"] == "slower" and alone.get("shielded_share") is None
+    rows = table({}, "eval.json", json.loads((tmp_path / "eval.json").read_text()))
+    assert any(row.startswith("| slower + shield (reference, 6 episodes) | - | ") for row in rows)
+    with pytest.raises(SystemExit) as info:
+        evaluate([str(tmp_path), "--constant", "slower"])
+    assert info.value.code == 2 and "give --rule as well" in capsys.readouterr().err
