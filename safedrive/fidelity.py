@@ -8,7 +8,8 @@
 Both backends run the same env config (``conf/env``) and the same policies:
 
 - ``idle``: always IDLE; ``faster``: always FASTER; ``slower``: always SLOWER (what the trained agents
-  converge to); ``random``: uniform over the 5 meta-actions;
+  converge to); ``random``: uniform over the 5 meta-actions (with ``--gym-workers``, every
+  worker draws the same sequence of them);
 - ``trained``: a checkpoint's policy, deterministic (``--checkpoint``).
 
 For each, it reports the mean episode length, the crash rate, the mean speed (m/s) and the env reward
@@ -64,15 +65,20 @@ class RandomPolicy:
         return td.set("action", torch.randint(self.n_actions, td.batch_size, generator=self.generator))
 
 
-def load_policy(checkpoint: Path) -> Callable[[TensorDictBase], TensorDictBase]:
-    state = load_checkpoint(checkpoint)
-    actor = load_actor(state, *policy_shape(state))
+class TrainedPolicy:
+    """A trained actor, deterministic (its most likely meta-action); picklable, for worker processes."""
 
-    def act(td: TensorDictBase) -> TensorDictBase:
+    def __init__(self, actor: torch.nn.Module) -> None:
+        self.actor = actor
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            return actor(td)
+            return self.actor(td)
 
-    return act
+
+def load_policy(checkpoint: Path) -> TrainedPolicy:
+    state = load_checkpoint(checkpoint)
+    return TrainedPolicy(load_actor(state, *policy_shape(state)))
 
 
 def episodes(
@@ -136,10 +142,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--gym-workers", type=int, default=1, help="processes that step the gym backend's episodes")
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes must be at least 1, got {args.episodes}")
-    if args.gym_workers < 1:
-        parser.error(f"--gym-workers must be at least 1, got {args.gym_workers}")
+    for flag, value in (("--episodes", args.episodes), ("--gym-workers", args.gym_workers)):
+        if value < 1:
+            parser.error(f"{flag}={value} is not allowed; {flag} must be >= 1")
     if args.checkpoint is not None and not args.checkpoint.is_file():
         parser.error(f"--checkpoint {args.checkpoint} is not a file")
     if not args.policies and args.checkpoint is None:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import pytest
 import torch
 from conftest import compose_cfg, plain
@@ -50,6 +52,8 @@ def test_a_trained_checkpoint_loads_as_a_deterministic_policy(tmp_path):
     first, again = policy(td.clone())["action"], policy(td.clone())["action"]
     assert first.shape == (6,) and torch.equal(first, again)
     assert torch.equal(first, policy(td.clone())["logits"].argmax(-1))
+    copied = pickle.loads(pickle.dumps(policy))  # what a --gym-workers process receives
+    assert torch.equal(copied(td.clone())["action"], first)
 
 
 def test_fidelity_cli_rejects_a_missing_checkpoint(tmp_path, capsys):
