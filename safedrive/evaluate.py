@@ -197,11 +197,11 @@ def evaluate_rule(out_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
         policy, name = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc), "rule"
     else:
         policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
-    transforms = deployed_transforms(cfg["variant"], False)
+    transforms = deployed_transforms(cfg["variant"], bare=not args.shield)
     variant = f"{name} + shield" if args.shield else name
     ttc = args.ttc if args.constant is None else None
     meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
-    result = meta | measure(env_cfg, policy, args, transforms if args.shield else (), f"{variant} ({args.backend})")
+    result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result
 

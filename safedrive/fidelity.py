@@ -102,16 +102,15 @@ def compare(
     policies: Mapping[str, Callable],
     count: int,
     seed: int,
-    gym_workers: int = 1,
 ) -> list[dict[str, Any]]:
     """One row per (policy, metric): each backend's (mean, low, high), the episode counts and the overlap.
-    The gym backend's episodes are spread over ``gym_workers`` processes."""
+    The gym backend's episodes are spread over its ``num_workers`` processes."""
     rows = []
     for name, policy in policies.items():
         results = {}
         for backend, backend_cfg in backends.items():
             env_fn = partial(make_env, env_cfg, backend_cfg)  # the plain task: no safety transforms
-            workers = gym_workers if isinstance(backend_cfg, GymBackend) else 1
+            workers = backend_cfg.num_workers if isinstance(backend_cfg, GymBackend) else 1
             results[backend] = episodes(env_fn, policy, count, seed, f"{name} ({backend})", workers)
         for metric in METRICS:
             row: dict[str, Any] = {"policy": name, "metric": metric}
@@ -155,7 +154,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     except ConfigError as error:
         parser.error(str(error))
     backends: dict[str, Backend] = {
-        "gym": GymBackend(name="gym", num_workers=1),
+        "gym": GymBackend(name="gym", num_workers=args.gym_workers),
         "envpool": EnvPoolBackend(name="envpool", num_envs=1, num_threads=1),
     }
     policies: dict[str, Callable] = {}
@@ -163,7 +162,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         policies[name] = RandomPolicy(args.seed) if name == "random" else ConstantPolicy(META_ACTIONS[name])
     if args.checkpoint is not None:
         policies["trained"] = load_policy(args.checkpoint)
-    rows = compare(env_cfg, backends, policies, args.episodes, args.seed, args.gym_workers)
+    rows = compare(env_cfg, backends, policies, args.episodes, args.seed)
     counts = ", ".join(
         f"{row['policy']}: {row['gym episodes']} / {row['envpool episodes']}" for row in rows[:: len(METRICS)]
     )
