@@ -118,7 +118,10 @@ class EnvPoolBackend:
     def collector(self, env_fn: Callable[[], Any], policy: Any, **common: Any) -> Any:
         from torchrl.collectors import Collector
 
-        return Collector(env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, **common)
+        # No trajectory ids: nothing reads them, and updating them costs about 7 ms per batch of 1,024 frames.
+        return Collector(
+            env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, track_traj_ids=False, **common
+        )
 
 
 Backend = GymBackend | EnvPoolBackend

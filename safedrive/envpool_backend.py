@@ -79,7 +79,7 @@ class EnvPoolHighwayEnv(EnvBase):
         self.vehicles = int(self.kwargs.get("observation_vehicles_count", 5))
         self._make_specs()
         self._pool = self._make_pool(seed)
-        self._last: TensorDict | None = None
+        self._last: dict[str, torch.Tensor] | None = None  # the latest entries of every env
 
     def _make_pool(self, seed: int) -> Any:
         import envpool
@@ -129,19 +129,14 @@ class EnvPoolHighwayEnv(EnvBase):
         else:
             ids = reset.reshape(self.num_envs).nonzero().squeeze(-1).numpy()
         if len(ids) == 0:
-            return self._last.clone().update(self._no_flags())
+            return TensorDict({**self._last, **self._no_flags()}, self.batch_size).clone()
         obs, info = self._pool.reset(ids.astype(np.int32))
         entries = self._entries(obs, info)
-        if self._last is None or len(ids) == self.num_envs:
-            out = TensorDict(entries, self.batch_size)
-        else:
-            out = self._last.clone()
+        if self._last is not None and len(ids) < self.num_envs:
             index = torch.from_numpy(ids)
-            for key, value in entries.items():
-                out[key][index] = value
-        out.update(self._no_flags())
-        self._last = out.select(*entries)
-        return out
+            entries = {key: self._last[key].index_copy(0, index, value) for key, value in entries.items()}
+        self._last = entries
+        return TensorDict({**entries, **self._no_flags()}, self.batch_size)
 
     def _no_flags(self) -> dict[str, torch.Tensor]:
         return {key: torch.zeros(self.num_envs, 1, dtype=torch.bool) for key in ("done", "terminated", "truncated")}
@@ -152,7 +147,8 @@ class EnvPoolHighwayEnv(EnvBase):
         entries = self._entries(obs, info)
         terminated = torch.from_numpy(terminated).unsqueeze(-1)
         truncated = torch.from_numpy(truncated).unsqueeze(-1)
-        out = TensorDict(
+        self._last = entries
+        return TensorDict(
             {
                 **entries,
                 "reward": torch.from_numpy(reward.astype(np.float32)).unsqueeze(-1),
@@ -162,8 +158,6 @@ class EnvPoolHighwayEnv(EnvBase):
             },
             self.batch_size,
         )
-        self._last = out.select(*entries)
-        return out
 
     def _set_seed(self, seed: int | None) -> None:
         self._pool = self._make_pool(0 if seed is None else seed)

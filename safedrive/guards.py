@@ -59,11 +59,15 @@ def check_loss(loss: torch.Tensor, losses: TensorDictBase) -> None:
 
 
 def check_finite(loss_module: ClipPPOLoss, sample: TensorDictBase) -> None:
-    """After an update: finite parameters, and a finite loss on a sample (weights can be finite, outputs not)."""
+    """After an update: finite parameters, and a finite loss on a sample (weights can be finite, outputs not).
+
+    The sample's loss runs eagerly: under ``no_grad`` a compiled loss (``ppo.compile``) would compile a second
+    graph, once per run, for one call per batch.
+    """
     broken = [name for name, p in loss_module.named_parameters() if not torch.isfinite(p).all()]
     if broken:
         raise NonFiniteError(f"the parameters {', '.join(broken[:3])} became non-finite")
-    with torch.no_grad():
+    with torch.no_grad(), torch.compiler.set_stance("force_eager"):
         losses = compute_losses(loss_module, sample)
     if not all(torch.isfinite(losses[key]).all() for key in ("loss_objective", "loss_critic")):
         raise NonFiniteError(f"after the update the PPO loss is not finite ({loss_parts(losses)})")

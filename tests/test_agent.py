@@ -35,7 +35,10 @@ def agent_and_batch(variant: str, compile_loss: bool, batch: bool = False) -> tu
 
 
 def test_the_compiled_loss_updates_the_weights_as_the_eager_one():
-    """One cold compile (30 to 45 s on 2 cores), so the baseline agent only: the lagrangian one shares its loss."""
+    """One cold compile (30 to 45 s on 2 cores), so the baseline agent only: the lagrangian one shares its loss.
+
+    The update compiles one graph: a second one (the check after the update runs without gradients) is an error.
+    """
     eager, data = agent_and_batch("baseline", False, batch=True)
     compiled, _ = agent_and_batch("baseline", True)
     assert compiled.loss_module._compiled_call_impl is not None
@@ -44,7 +47,8 @@ def test_the_compiled_loss_updates_the_weights_as_the_eager_one():
     metrics = {}
     for name, agent in (("eager", eager), ("compiled", compiled)):
         torch.manual_seed(1)  # the same minibatch order
-        metrics[name] = agent.update(data.clone())
+        with torch._dynamo.config.patch(error_on_recompile=True):
+            metrics[name] = agent.update(data.clone())
     pairs = list(zip(eager.loss_module.parameters(), compiled.loss_module.parameters(), strict=True))
     assert max((a - b).abs().max().item() for a, b in pairs) < 1e-5
     assert max((a - b).abs().max().item() for a, (b, _) in zip(before, pairs, strict=True)) > 1e-4  # it trained
