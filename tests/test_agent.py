@@ -35,7 +35,7 @@ def agent_and_batch(variant: str, compile_loss: bool, batch: bool = False) -> tu
 
 
 def test_the_compiled_loss_updates_the_weights_as_the_eager_one():
-    """One cold compile (30 to 45 s on 2 cores), so the baseline agent only: the lagrangian one shares its loss.
+    """One compile (about 20 s cold on 2 cores), so the baseline agent only: the lagrangian one shares its loss.
 
     The update compiles one graph: a second one (the check after the update runs without gradients) is an error.
     """

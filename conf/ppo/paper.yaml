@@ -16,7 +16,7 @@ max_grad_norm: 0.5         # not in the paper; ours
 # Measured over 5 seeds of the 35k baseline: 45.8 [43.5, 48.2] (false) against 47.8 [42.9, 52.7] (true) final
 # env return, Welch p = 0.35; false makes the update about 15% cheaper.
 recompute_advantage: false
-# torch.compile the PPO loss (forward and backward). The first run compiles for about 20 to 35 s (later runs
-# reuse the on-disk cache: about 4 to 7 s); each minibatch is then cheaper. Pays off on long runs only: see
-# docs/performance.md.
+# torch.compile the PPO loss (forward and backward). The first run on a machine compiles for about 17 s (later
+# runs reuse inductor's on-disk cache: about 3 s); each minibatch is then cheaper. Pays off on long runs only:
+# see docs/performance.md.
 compile: false
