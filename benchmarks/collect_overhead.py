@@ -38,7 +38,8 @@ from safedrive.variants import build_agent, build_transforms
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import floor  # benchmarks/floor.py
 
-IN_ENVPOOL = [0.0]
+IN_ENVPOOL = [0.0]  # seconds inside EnvPool since the last reset of this counter
+CPUS = 2  # the job's CPU budget: EnvPool threads on both sides
 
 
 def count_envpool_time() -> None:
@@ -57,11 +58,12 @@ def count_envpool_time() -> None:
         setattr(EnvPoolMixin, name, timed)
 
 
-def pipeline_batches(seed: int, batches: int) -> tuple[Callable[[], None], torch.nn.Module]:
+def pipeline_batches(seed: int, batches: int) -> tuple[Callable[[], Any], torch.nn.Module]:
     """One batch of the training collector per call (``batches`` of them); also the policy network, whose
     weights the floor copies."""
-    frames = batches * composed([]).ppo.frames_per_batch
-    run, config = job_config(composed([f"seed={seed}", f"ppo.total_frames={frames}"]), 2)
+    cfg = composed([f"seed={seed}"])
+    cfg.ppo.total_frames = batches * cfg.ppo.frames_per_batch
+    run, config = job_config(cfg, CPUS)
     env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
     agent = build_agent(config["variant"])
     agent.build(*env_shapes(env_fn), run.ppo, run.model, torch.device("cpu"))
@@ -72,7 +74,8 @@ def pipeline_batches(seed: int, batches: int) -> tuple[Callable[[], None], torch
 def floor_batches(seed: int, weights: torch.nn.Module) -> Callable[[], Any]:
     """One batch of the floor's loop per call, with the pipeline policy's weights."""
     scenario, kwargs, backend, model, hp = floor.load_config(1)
-    pool = envpool.make_gymnasium(scenario, num_envs=backend["num_envs"], num_threads=2, seed=seed, **kwargs)
+    threads = min(backend["num_threads"], CPUS)  # as the pipeline's job caps them
+    pool = envpool.make_gymnasium(scenario, num_envs=backend["num_envs"], num_threads=threads, seed=seed, **kwargs)
     activation = floor.ACTIVATIONS[model["activation"]]
     actor = floor.mlp(weights[0].in_features, model["hidden_sizes"], pool.action_space.n, activation)
     actor.load_state_dict(weights.state_dict())
