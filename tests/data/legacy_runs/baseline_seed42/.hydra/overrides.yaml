@@ -1,0 +1,5 @@
+- ppo.total_frames=1024
+- backend.num_envs=8
+- logger.csv=true
+- logger.wandb=false
+- progress=false

@@ -1,0 +1,6 @@
+- variant=lagrangian_shield
+- ppo.total_frames=2048
+- backend.num_envs=8
+- logger.csv=true
+- logger.wandb=false
+- progress=false
