@@ -31,10 +31,10 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 
-from safedrive.config import composed
-from safedrive.envpool_config import envpool_kwargs
+from safedrive.analysis.stats import mean_ci
+from safedrive.config.cli import composed
+from safedrive.envs.envpool import envpool_kwargs
 from safedrive.fidelity import META_ACTIONS
-from safedrive.stats import mean_ci
 
 TOLERANCE = 1e-3
 

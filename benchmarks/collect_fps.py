@@ -18,10 +18,10 @@ from omegaconf import OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import ParallelEnv
 
-from safedrive.config import CONF_DIR
-from safedrive.envs import make_env
-from safedrive.models import make_actor
-from safedrive.schema import check_config
+from safedrive.agents.models import make_actor
+from safedrive.config.cli import CONF_DIR
+from safedrive.config.schema import check_config
+from safedrive.envs.factory import make_env
 
 
 def timed(collector, batches: int) -> float:

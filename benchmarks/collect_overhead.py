@@ -30,10 +30,10 @@ import envpool
 import torch
 from envpool.python.envpool import EnvPoolMixin
 
-from safedrive.config import composed
-from safedrive.envs import make_env
-from safedrive.trainer import env_shapes, job_config, make_collector
-from safedrive.variants import build_agent, build_transforms
+from safedrive.config.cli import composed
+from safedrive.config.variants import build_agent, build_transforms
+from safedrive.envs.factory import make_env
+from safedrive.training.trainer import env_shapes, job_config, make_collector
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import floor  # benchmarks/floor.py

@@ -6,7 +6,7 @@
 All three compute the clipped surrogate and the value loss of the paper's PPO (Table 1 networks, a
 256-sample minibatch, standardised advantages, one torch thread) on the same minibatch:
 
-- ``ClipPPOLoss``: the pipeline's loss, as ``safedrive.agent`` builds it (no entropy term at
+- ``ClipPPOLoss``: the pipeline's loss, as ``safedrive.agents.ppo`` builds it (no entropy term at
   ``entropy_coeff`` 0, no explained variance);
 - ``ClipPPOLoss, compiled``: the same module after ``.compile()`` (``ppo.compile=true``); its compile time
   is printed first;
@@ -29,15 +29,15 @@ from tensordict import TensorDict
 from torch.distributions import Categorical
 from torchrl.objectives import ClipPPOLoss
 
-from safedrive.agent import ppo_loss
-from safedrive.config import composed
-from safedrive.models import make_actor, make_critic
+from safedrive.agents.models import make_actor, make_critic
+from safedrive.agents.ppo import ppo_loss
+from safedrive.config.cli import composed
 
 OBS_DIM, N_ACTIONS, MINIBATCH = 70, 5, 256
 
 
 def pipeline_loss(ppo: Any, model: Any) -> ClipPPOLoss:
-    """The loss module as ``safedrive.agent.PPOAgent.build`` makes it (before ``ppo.compile``)."""
+    """The loss module as ``safedrive.agents.ppo.PPOAgent.build`` makes it (before ``ppo.compile``)."""
     actor = make_actor(OBS_DIM, N_ACTIONS, model.hidden_sizes, model.activation)
     return ppo_loss(actor, make_critic(OBS_DIM, model.hidden_sizes, model.activation), ppo)
 

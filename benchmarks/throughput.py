@@ -29,12 +29,12 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
-from safedrive.config import CONF_DIR
-from safedrive.envpool_config import envpool_kwargs
-from safedrive.envs import make_env
-from safedrive.models import make_actor
-from safedrive.schema import check_config
-from safedrive.trainer import train
+from safedrive.agents.models import make_actor
+from safedrive.config.cli import CONF_DIR
+from safedrive.config.schema import check_config
+from safedrive.envs.envpool import envpool_kwargs
+from safedrive.envs.factory import make_env
+from safedrive.training.trainer import train
 
 
 def config(*overrides: str) -> DictConfig:

@@ -2,7 +2,7 @@
 # Every hyperparameter lives in a config group below; override any key on the command line,
 # e.g. `python -m safedrive.train variant=hard seed=1 ppo.total_frames=70000`.
 defaults:
-  - safedrive_schema         # the schema (safedrive/schema.py): unknown keys and wrong types are rejected
+  - safedrive_schema         # the schema (safedrive/config/schema.py): unknown keys and wrong types are rejected
   - env: highway
   - backend: envpool
   - variant: baseline

@@ -40,21 +40,21 @@ from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType
 
-from safedrive.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
-from safedrive.backends import Backend, EnvPoolBackend, GymBackend
-from safedrive.checkpoint import CHECKPOINT, load_checkpoint
-from safedrive.config import composed
-from safedrive.envs import make_env
-from safedrive.episodes import run_episodes
-from safedrive.errors import ConfigError, OneLineParser
+from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
+from safedrive.analysis.episodes import run_episodes
+from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
+from safedrive.analysis.runs import find_runs, load_actor, policy_shape
+from safedrive.analysis.stats import Interval, mean_ci, ratio_ci, wilson_ci
+from safedrive.analysis.video import log_videos_to_wandb, record_videos
+from safedrive.config.cli import composed
+from safedrive.config.errors import ConfigError, OneLineParser
+from safedrive.config.schema import SEED_LIMIT
+from safedrive.config.variants import build_transforms
+from safedrive.envs.backend import Backend, EnvPoolBackend, GymBackend
+from safedrive.envs.factory import make_env
 from safedrive.fidelity import META_ACTIONS, ConstantPolicy
-from safedrive.metric_names import EVAL_METRICS as METRICS
-from safedrive.rule import rule_actor
-from safedrive.runs import find_runs, load_actor, policy_shape
-from safedrive.schema import SEED_LIMIT
-from safedrive.stats import Interval, mean_ci, ratio_ci, wilson_ci
-from safedrive.variants import build_transforms
-from safedrive.video import log_videos_to_wandb, record_videos
+from safedrive.policies.rule import rule_actor
+from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 DEFAULT_SEED = 12345
 DEFAULT_ENVS = 10
@@ -188,7 +188,7 @@ def evaluate_run(run_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
 
 def evaluate_rule(out_dir: Path, args: argparse.Namespace) -> dict[str, Any]:
     """A reference policy on the default env config, into ``out_dir/eval.json``: the hand-written rule
-    (:mod:`safedrive.rule`), or with ``--constant`` one meta-action throughout; with ``--shield``, behind the
+    (:mod:`safedrive.policies.rule`), or with ``--constant`` one meta-action throughout; with ``--shield``, behind the
     shield variant's shield (``conf/variant/shield.yaml``)."""
     cfg = OmegaConf.to_container(composed(["backend=gym", "variant=shield"]), resolve=True)
     env_cfg = cfg["env"]
@@ -238,7 +238,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--num-envs", type=int, default=DEFAULT_ENVS, help=f"envpool envs (default {DEFAULT_ENVS})")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"evaluation seed (default {DEFAULT_SEED})")
     parser.add_argument(
-        "--rule", action="store_true", help="evaluate the hand-written reference policy (safedrive.rule) into PATH"
+        "--rule",
+        action="store_true",
+        help="evaluate the hand-written reference policy (safedrive.policies.rule) into PATH",
     )
     parser.add_argument(
         "--ttc", type=float, default=8.0, help="with --rule: its time-to-collision threshold in seconds (default 8)"

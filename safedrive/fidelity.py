@@ -30,14 +30,14 @@ from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from safedrive.backends import Backend, EnvPoolBackend, GymBackend
-from safedrive.checkpoint import load_checkpoint
-from safedrive.config import composed
-from safedrive.envs import make_env
-from safedrive.episodes import run_episodes
-from safedrive.errors import ConfigError, OneLineParser
-from safedrive.runs import load_actor, policy_shape
-from safedrive.stats import mean_ci
+from safedrive.analysis.episodes import run_episodes
+from safedrive.analysis.runs import load_actor, policy_shape
+from safedrive.analysis.stats import mean_ci
+from safedrive.config.cli import composed
+from safedrive.config.errors import ConfigError, OneLineParser
+from safedrive.envs.backend import Backend, EnvPoolBackend, GymBackend
+from safedrive.envs.factory import make_env
+from safedrive.training.checkpoint import load_checkpoint
 
 META_ACTIONS = {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
 POLICIES = ["idle", "random", "faster", "slower"]

@@ -26,12 +26,12 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
-from safedrive import plots
-from safedrive.behaviour import behaviour
-from safedrive.config import composed
-from safedrive.errors import ConfigError, OneLineParser
+from safedrive.analysis import plots
+from safedrive.analysis.behaviour import behaviour
+from safedrive.analysis.stats import holm, mean_ci, welch_p
+from safedrive.config.cli import composed
+from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.report import Run, load_runs
-from safedrive.stats import holm, mean_ci, welch_p
 
 AXES = ("collisions_per_100km", "env_return")
 COLUMNS = {

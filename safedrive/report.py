@@ -32,12 +32,13 @@ from typing import Any
 import numpy as np
 from omegaconf import OmegaConf
 
-from safedrive import plots, variants
-from safedrive.behaviour import behaviour
-from safedrive.csv_rows import whole_rows
-from safedrive.errors import ConfigError, OneLineParser
-from safedrive.metric_names import EVAL_METRICS as METRICS
-from safedrive.stats import holm, mean_ci, welch_p
+from safedrive.analysis import plots
+from safedrive.analysis.behaviour import behaviour
+from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
+from safedrive.analysis.stats import holm, mean_ci, welch_p
+from safedrive.config import variants
+from safedrive.config.errors import ConfigError, OneLineParser
+from safedrive.training.csv_rows import whole_rows
 
 EVAL_FILES = ("eval.json", "eval_stochastic.json", "eval_gym.json", "eval_gym_stochastic.json")
 EVAL_SETUP = ("episodes", "policy", "backend", "eval_seed")
@@ -73,7 +74,7 @@ def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
 
 
 def series(path: Path) -> dict[int, float]:
-    """A CSV file's whole ``step,value`` rows (:func:`safedrive.csv_rows.whole_rows`) as ``{step: value}``."""
+    """A CSV file's whole ``step,value`` rows (:func:`safedrive.training.csv_rows.whole_rows`) as ``{step: value}``."""
     return {step: float(line.rstrip("\n").partition(",")[2]) for step, line in whole_rows(path)}
 
 
@@ -106,7 +107,7 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
 
 
 # Keys that may differ between the seeds of one variant: the seed, and what a resume may change (the
-# display, the device, the thread counts; safedrive/resume.py), which does not change the results.
+# display, the device, the thread counts; safedrive/config/resume.py), which does not change the results.
 POOL_FREE = ("seed", "progress", "device", "torch_threads", "resume", "backend.num_threads")
 
 

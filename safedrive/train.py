@@ -5,7 +5,7 @@
     python -m safedrive.train -m variant=baseline,soft,hard seed=1,2,3
 
 The command line is checked first (every job of a sweep, before any starts, in well under a second: torch
-and TorchRL are not loaded yet); then Hydra runs each job: :func:`safedrive.trainer.train`.
+and TorchRL are not loaded yet); then Hydra runs each job: :func:`safedrive.training.trainer.train`.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-from safedrive.config import check_command_line
-from safedrive.errors import ConfigError, NonFiniteError
-from safedrive.resources import cpu_budget
-from safedrive.resume import resume_config, run_lock
+from safedrive.config.cli import check_command_line
+from safedrive.config.errors import ConfigError, NonFiniteError
+from safedrive.config.resume import resume_config, run_lock
+from safedrive.training.resources import cpu_budget
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
@@ -31,7 +31,7 @@ def main(cfg: DictConfig) -> None:
         if cfg.resume is not None:
             cfg = resume_config(cfg, run_dir)
         with run_lock(run_dir):
-            from safedrive.trainer import train  # torch and TorchRL load here, once the config is checked
+            from safedrive.training.trainer import train  # torch and TorchRL load here, once the config is checked
 
             train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
     except ConfigError as error:

@@ -11,10 +11,10 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
-from safedrive.config import CONF_DIR
-from safedrive.envs import make_env
-from safedrive.schema import check_config
-from safedrive.variants import build_transforms
+from safedrive.config.cli import CONF_DIR
+from safedrive.config.schema import check_config
+from safedrive.config.variants import build_transforms
+from safedrive.envs.factory import make_env
 
 # The gym backend (the reference) on highway-fast-v0, highway-v0 with a coarser simulation (about 10x
 # faster), with short episodes: a real highway-env env steps through many resets in a few seconds.

@@ -10,11 +10,11 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 
-from safedrive.config import composed
-from safedrive.envs import make_env
-from safedrive.schema import check_config
-from safedrive.trainer import env_shapes, make_collector
-from safedrive.variants import build_agent, build_transforms
+from safedrive.config.cli import composed
+from safedrive.config.schema import check_config
+from safedrive.config.variants import build_agent, build_transforms
+from safedrive.envs.factory import make_env
+from safedrive.training.trainer import env_shapes, make_collector
 
 SMALL = ["backend.num_envs=8", "ppo.frames_per_batch=128", "ppo.minibatch_size=32", "ppo.num_epochs=2"]
 

@@ -9,7 +9,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from safedrive.attribution import (
+from safedrive.analysis.attribution import (
     ACTION_NAMES,
     CRASH_CLASSES,
     action_shares,

@@ -10,10 +10,10 @@ import pytest
 from conftest import compose_cfg
 from omegaconf import OmegaConf
 
-import safedrive.trainer
-from safedrive.config import check_command_line
-from safedrive.errors import ConfigError
-from safedrive.schema import check_config
+import safedrive.training.trainer
+from safedrive.config.cli import check_command_line
+from safedrive.config.errors import ConfigError
+from safedrive.config.schema import check_config
 
 RB, ST = "variant.transforms.reward_blend", "variant.transforms.safety_terminate"
 BAD_VALUES = [
@@ -86,9 +86,9 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
     def no_env(*args, **kwargs):
         raise AssertionError("an env was built")
 
-    monkeypatch.setattr(safedrive.trainer, "make_env", no_env)
+    monkeypatch.setattr(safedrive.training.trainer, "make_env", no_env)
     with pytest.raises(ConfigError, match="alpha"):
-        safedrive.trainer.train(compose_cfg("variant=soft", f"{RB}.alpha=2"), tmp_path / "run")
+        safedrive.training.trainer.train(compose_cfg("variant=soft", f"{RB}.alpha=2"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 

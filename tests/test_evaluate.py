@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from safedrive.checkpoint import load_checkpoint
+from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
+from safedrive.analysis.runs import load_actor, policy_shape
+from safedrive.analysis.video import record_videos
 from safedrive.evaluate import main, summarize
-from safedrive.metric_names import EVAL_METRICS as METRICS
-from safedrive.runs import load_actor, policy_shape
-from safedrive.video import record_videos
+from safedrive.training.checkpoint import load_checkpoint
 
 
 def test_every_run_gets_an_eval_json_with_ci_bounds_around_the_mean(evaluated_sweep, capsys):
@@ -83,9 +83,9 @@ def test_videos_are_logged_to_the_runs_offline_wandb_run(evaluated_sweep, monkey
     shutil.copytree(sweep / run.name, run)
     before = sorted((run / "wandb").glob("offline-run-*"))
     monkeypatch.setenv("WANDB_SILENT", "true")
-    import safedrive.video
+    import safedrive.analysis.video
 
-    monkeypatch.setattr(safedrive.video, "make_env", _fast_env(safedrive.video.make_env))
+    monkeypatch.setattr(safedrive.analysis.video, "make_env", _fast_env(safedrive.analysis.video.make_env))
     result = main([str(run), "--episodes", "2", "--num-envs", "2", "--video", "1"])[0]
     assert [p.split("/")[-1] for p in result["videos"]] == ["episode_0.mp4"]
     after = sorted((run / "wandb").glob("offline-run-*"))

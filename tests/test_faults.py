@@ -19,13 +19,13 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from safedrive import checkpoint
-from safedrive.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
-from safedrive.errors import ConfigError
-from safedrive.metric_names import EVAL_METRICS
+from safedrive.analysis.metric_names import EVAL_METRICS
+from safedrive.analysis.stats import mean_ci, ratio_ci
+from safedrive.config.errors import ConfigError
 from safedrive.report import main as report_main
 from safedrive.report import read_scalars
-from safedrive.stats import mean_ci, ratio_ci
+from safedrive.training import checkpoint
+from safedrive.training.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 
 CONFIG = {key: {"name": "baseline"} if key == "variant" else {} for key in CONFIG_KEYS} | {"seed": 1}
 
@@ -218,7 +218,7 @@ def test_a_csv_row_cut_by_a_kill_is_dropped(tail, tmp_path, capsys):
 
 
 def test_the_report_keeps_the_recorders_rule_for_whole_rows(tmp_path):
-    from safedrive.recorder import whole_rows
+    from safedrive.training.recorder import whole_rows
 
     path = tmp_path / "m.csv"
     path.write_text("64,0.5\nbroken\n128,1e3\n192,0.7\n256,0.")

@@ -8,7 +8,7 @@ import pytest
 import torch
 from conftest import compose_cfg, plain
 
-from safedrive.backends import EnvPoolBackend, GymBackend
+from safedrive.envs.backend import EnvPoolBackend, GymBackend
 from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown
 
 
@@ -43,7 +43,7 @@ def test_a_trained_checkpoint_loads_as_a_deterministic_policy(tmp_path):
     from tensordict import TensorDict
 
     from safedrive.fidelity import load_policy
-    from safedrive.trainer import train
+    from safedrive.training.trainer import train
 
     cfg = compose_cfg("backend.num_envs=4", *TINY_PPO, "logger=none", "progress=false")
     train(cfg, tmp_path / "run")
@@ -69,8 +69,8 @@ def test_gym_episodes_spread_over_worker_processes():
     plays the same ones again."""
     from functools import partial
 
-    from safedrive.envs import make_env
-    from safedrive.episodes import run_episodes
+    from safedrive.analysis.episodes import run_episodes
+    from safedrive.envs.factory import make_env
 
     env_cfg = plain(compose_cfg("env.id=highway-fast-v0", "env.config.duration=20").env)
     env_fn = partial(make_env, env_cfg, GymBackend(name="gym", num_workers=1))

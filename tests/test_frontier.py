@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from safedrive.evaluate import main as evaluate
 from safedrive.frontier import build, labels, table
 from safedrive.report import load_runs
-from safedrive.trainer import train
+from safedrive.training.trainer import train
 
 
 @pytest.fixture(scope="module")

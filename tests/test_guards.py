@@ -10,10 +10,10 @@ import pytest
 import torch
 from conftest import TINY_ENVPOOL, compose_cfg
 
-import safedrive.agent
-import safedrive.trainer
-from safedrive.checkpoint import load_checkpoint
-from safedrive.errors import NonFiniteError
+import safedrive.agents.ppo
+import safedrive.training.trainer
+from safedrive.config.errors import NonFiniteError
+from safedrive.training.checkpoint import load_checkpoint
 
 TINY = [*TINY_ENVPOOL, "ppo.total_frames=256"]  # four batches
 
@@ -30,7 +30,7 @@ def test_an_exploding_learning_rate_stops_the_run_with_exit_3(tmp_path):
 
 def test_a_nan_after_two_batches_keeps_the_checkpoint_of_the_second(tmp_path, monkeypatch):
     """The blow-up is injected (a NaN written into the critic before the third update): the guard is what is tested."""
-    real_update = safedrive.agent.ppo_update
+    real_update = safedrive.agents.ppo.ppo_update
     calls = []
 
     def poisoned(data, loss_module, *args, **kwargs):
@@ -40,10 +40,10 @@ def test_a_nan_after_two_batches_keeps_the_checkpoint_of_the_second(tmp_path, mo
                 next(loss_module.critic_network.parameters()).view(-1)[0] = float("nan")
         return real_update(data, loss_module, *args, **kwargs)
 
-    monkeypatch.setattr(safedrive.agent, "ppo_update", poisoned)
+    monkeypatch.setattr(safedrive.agents.ppo, "ppo_update", poisoned)
     run = tmp_path / "run"
     with pytest.raises(NonFiniteError) as info:
-        safedrive.trainer.train(compose_cfg(*TINY, "logger=csv"), run)
+        safedrive.training.trainer.train(compose_cfg(*TINY, "logger=csv"), run)
     message = str(info.value)
     assert (
         "\n" not in message

@@ -9,7 +9,7 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from safedrive.lagrange import Lagrange
+from safedrive.agents.multiplier import Lagrange
 
 # ------------------------------------------------------------------------------------------- gradient
 

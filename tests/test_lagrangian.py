@@ -11,10 +11,10 @@ import torch
 from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
 
-import safedrive.trainer
-from safedrive.checkpoint import load_checkpoint
-from safedrive.config import check_command_line
-from safedrive.errors import ConfigError
+import safedrive.training.trainer
+from safedrive.config.cli import check_command_line
+from safedrive.config.errors import ConfigError
+from safedrive.training.checkpoint import load_checkpoint
 
 TINY = [*TINY_ENVPOOL, "variant=lagrangian", "ppo.total_frames=256", "logger=csv"]
 
@@ -27,7 +27,7 @@ def scalars(run: Path, name: str) -> list[tuple[int, float]]:
 @pytest.fixture(scope="module")
 def lagrangian_run(tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("lagrangian") / "run"
-    safedrive.trainer.train(compose_cfg(*TINY), run)
+    safedrive.training.trainer.train(compose_cfg(*TINY), run)
     return run
 
 
@@ -61,7 +61,7 @@ def test_resume_restores_lambda(lagrangian_run, tmp_path):
     state["lagrange"]["value"] = at_128
     state |= {"frames": 128, "complete": False, "history": [row for row in state["history"] if row[0] <= 128]}
     torch.save(state, run / "checkpoint.pt")
-    safedrive.trainer.train(OmegaConf.load(run / "config.yaml"), run)
+    safedrive.training.trainer.train(OmegaConf.load(run / "config.yaml"), run)
     used = dict(scalars(run, "lagrangian/lambda_used"))
     assert used[192] == pytest.approx(at_128)
 

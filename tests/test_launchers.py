@@ -12,9 +12,9 @@ import pytest
 import yaml
 from conftest import TINY_ENVPOOL
 
-from safedrive.backends import EnvPoolBackend, GymBackend
-from safedrive.checkpoint import load_checkpoint
-from safedrive.resources import cpu_budget
+from safedrive.envs.backend import EnvPoolBackend, GymBackend
+from safedrive.training.checkpoint import load_checkpoint
+from safedrive.training.resources import cpu_budget
 
 TINY = ["variant=baseline,hard", *TINY_ENVPOOL, "logger=csv"]
 CPUS = len(os.sched_getaffinity(0))

@@ -7,8 +7,8 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.metrics import batch_metrics
-from safedrive.models import make_actor, make_critic
+from safedrive.agents.models import make_actor, make_critic
+from safedrive.training.metrics import batch_metrics
 
 
 def linear_shapes(module: nn.Module) -> list[tuple[int, int]]:
@@ -84,8 +84,8 @@ def test_batch_metrics_leave_out_episode_means_when_no_episode_ended():
 
 
 def test_running_norm_matches_the_pooled_moments_and_travels_with_the_policy():
-    from safedrive.models import RunningNorm, norms
-    from safedrive.runs import load_actor
+    from safedrive.agents.models import RunningNorm, norms
+    from safedrive.analysis.runs import load_actor
 
     first, second = torch.randn(50, 70) * 3 + 1, torch.randn(30, 70) * 0.5 - 2
     norm = RunningNorm(70)

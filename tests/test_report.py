@@ -9,8 +9,8 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
-from safedrive.metric_names import EVAL_METRICS as METRICS
-from safedrive.plots import band
+from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
+from safedrive.analysis.plots import band
 from safedrive.report import Cutoff, Run, curve_matrix, final_table, main, stable_lengths, trailing_mean, training_table
 
 FIGURES = {

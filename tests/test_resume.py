@@ -17,12 +17,12 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from safedrive.checkpoint import load_checkpoint, rng_state, set_rng_state
-from safedrive.config import check_command_line
-from safedrive.errors import ConfigError
-from safedrive.loggers import wandb_steps
-from safedrive.recorder import repair_logs, truncate_csv
-from safedrive.trainer import train
+from safedrive.config.cli import check_command_line
+from safedrive.config.errors import ConfigError
+from safedrive.training.checkpoint import load_checkpoint, rng_state, set_rng_state
+from safedrive.training.loggers import wandb_steps
+from safedrive.training.recorder import repair_logs, truncate_csv
+from safedrive.training.trainer import train
 
 BATCH = 64
 TOTAL = 1280  # 20 batches of 64 frames, 4 envpool envs
@@ -200,7 +200,7 @@ def test_log_repair_by_hand(tmp_path):
 
 
 def test_one_training_process_per_run_directory(tmp_path):
-    from safedrive.resume import run_lock
+    from safedrive.config.resume import run_lock
 
     held = pytest.raises(ConfigError, match=f"{tmp_path} is in use: another process is training")
     with run_lock(tmp_path), held, run_lock(tmp_path):
@@ -227,8 +227,8 @@ def test_a_complete_run_whose_logs_were_cut_is_repaired_on_relaunch(tmp_path):
 
 
 def test_a_second_trainer_is_refused_before_hydra_writes_its_record(tmp_path):
-    from safedrive.config import check_command_line
-    from safedrive.resume import run_lock
+    from safedrive.config.cli import check_command_line
+    from safedrive.config.resume import run_lock
 
     with run_lock(tmp_path), pytest.raises(ConfigError, match=f"{tmp_path} is in use"):
         check_command_line([f"hydra.run.dir={tmp_path}"])

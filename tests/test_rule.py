@@ -9,8 +9,8 @@ import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 
-from safedrive.attribution import ACTION_NAMES
-from safedrive.rule import RulePolicy, rule_actor
+from safedrive.analysis.attribution import ACTION_NAMES
+from safedrive.policies.rule import RulePolicy, rule_actor
 
 LANES = 3
 HIGHWAY_YAML = Path(__file__).resolve().parents[1] / "conf" / "env" / "highway.yaml"
@@ -106,7 +106,7 @@ def test_rejects_bad_arguments(kwargs):
 def test_a_collector_runs_the_rule_on_the_envpool_backend():
     from torchrl.collectors import Collector
 
-    from safedrive.envpool_backend import EnvPoolHighwayEnv
+    from safedrive.envs.envpool_env import EnvPoolHighwayEnv
 
     cfg = OmegaConf.to_container(OmegaConf.load(HIGHWAY_YAML), resolve=True)
     env = EnvPoolHighwayEnv(cfg["id"], {**cfg["config"], "duration": 20}, num_envs=2, num_threads=1, seed=3)

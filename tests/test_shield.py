@@ -15,13 +15,13 @@ from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-import safedrive.trainer
-from safedrive.config import check_command_line
-from safedrive.errors import ConfigError
+import safedrive.training.trainer
+from safedrive.config.cli import check_command_line
+from safedrive.config.errors import ConfigError
 from safedrive.evaluate import deployed_transforms
 from safedrive.evaluate import main as evaluate
-from safedrive.metrics import batch_metrics
-from safedrive.rule import TTCShield
+from safedrive.policies.rule import TTCShield
+from safedrive.training.metrics import batch_metrics
 from transforms import ActionShield
 from transforms._args import ArgumentError
 
@@ -231,7 +231,7 @@ def test_only_the_shield_acts_in_deployment():
 
 def test_evaluate_keeps_the_shield_and_bare_measures_the_agent_alone(tmp_path):
     run = tmp_path / "run"
-    safedrive.trainer.train(compose_cfg(*TINY_ENVPOOL, "variant=shield", "logger=csv"), run)
+    safedrive.training.trainer.train(compose_cfg(*TINY_ENVPOOL, "variant=shield", "logger=csv"), run)
     rows = (run / "csv" / "scalars" / "train" / "shielded.csv").read_text().split()
     assert [int(row.split(",")[0]) for row in rows] == [64, 128]  # one share per batch
     assert all(0.0 <= float(row.split(",")[1]) <= 1.0 for row in rows)

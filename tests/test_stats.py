@@ -1,4 +1,4 @@
-"""The intervals and tests of safedrive.stats, against values worked out by hand."""
+"""The intervals and tests of safedrive.analysis.stats, against values worked out by hand."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from safedrive.stats import holm, mean_ci, ratio_ci, welch_p, wilson_ci
+from safedrive.analysis.stats import holm, mean_ci, ratio_ci, welch_p, wilson_ci
 
 Z = 1.959963984540054  # the 97.5% normal quantile
 

@@ -8,8 +8,8 @@ from pathlib import Path
 import torch
 from conftest import FAST, TINY_PPO, compose_cfg
 
-from safedrive.loggers import wandb_steps
-from safedrive.trainer import train
+from safedrive.training.loggers import wandb_steps
+from safedrive.training.trainer import train
 
 
 def first_iteration(tmp_path: Path, seed: int, name: str) -> dict[str, float]:

@@ -33,7 +33,7 @@ class ActionShield(Transform):
 
     Args:
         shield: a callable ``(observation, action) -> action`` that returns the action to execute, of
-            the proposed action's shape and dtype (e.g. :class:`safedrive.rule.TTCShield`).
+            the proposed action's shape and dtype (e.g. :class:`safedrive.policies.rule.TTCShield`).
         penalty: subtracted from the reward where the shield intervened. Must be finite and ``>= 0``.
             Defaults to ``0.0``.
 

@@ -11,7 +11,7 @@ transforms:
     _target_: transforms.EpisodeSum
     in_keys: [cost]          # -> episode_cost, the episodic cost J_c that lambda is updated from
 agent:
-  _target_: safedrive.lagrangian.LagrangianAgent
+  _target_: safedrive.agents.lagrangian.LagrangianAgent
   cost_limit: 0.1            # d: the per-episode budget (0.1 = at most 10% of episodes crash)
   cost_gamma: 0.98           # the cost GAE's discount
   cost_lambda: 0.95          # the cost GAE's lambda

@@ -10,7 +10,7 @@ transforms:
     _target_: transforms.ActionShield
     penalty: 0.0             # subtracted from the reward where the shield intervened (0: no punishment)
     shield:
-      _target_: safedrive.rule.TTCShield
+      _target_: safedrive.policies.rule.TTCShield
       lanes_count: ${env.config.lanes_count}
       ttc: 8.0               # s: the time to collision ahead under which staying in the lane is unsafe
       front_gap: 5.0         # m: a target lane is clear with no vehicle this close ahead (bumper to bumper)

@@ -7,7 +7,7 @@ and its per-episode sum ``episode_cost`` to the env; this agent then:
   (``cost_gamma``, ``cost_lambda``), its loss ``loss_cost_critic`` added with ``ppo.critic_coeff``;
 - trains the policy with TorchRL's ``ClipPPOLoss`` on ``A = (A_r - lambda * A_c) / (1 + lambda)``, where
   ``A_r`` is normalised over the batch and ``A_c`` only centred (ClipPPOLoss's own normalisation is off);
-- updates ``lambda`` (:class:`~safedrive.lagrange.Lagrange`) once per batch from the batch's mean
+- updates ``lambda`` (:class:`~safedrive.agents.multiplier.Lagrange`) once per batch from the batch's mean
   episodic cost against ``cost_limit`` (a per-episode budget: 0.1 reads "at most 10% of episodes crash").
 """
 
@@ -20,9 +20,9 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.objectives.value import GAE
 
-from safedrive.agent import PPOAgent, adam, ppo_update
-from safedrive.lagrange import Lagrange
-from safedrive.models import make_critic
+from safedrive.agents.models import make_critic
+from safedrive.agents.multiplier import Lagrange
+from safedrive.agents.ppo import PPOAgent, adam, ppo_update
 from transforms._args import ArgumentError, check_number
 
 
@@ -33,7 +33,7 @@ class LagrangianAgent(PPOAgent):
         cost_limit: the per-episode cost budget ``d``, >= 0.
         cost_gamma: the cost GAE's discount, in (0, 1].
         cost_lambda: the cost GAE's lambda, in (0, 1].
-        multiplier: the :class:`~safedrive.lagrange.Lagrange` keys (``rule``, ``init``, ``max``, ``lr``,
+        multiplier: the :class:`~safedrive.agents.multiplier.Lagrange` keys (``rule``, ``init``, ``max``, ``lr``,
             ``kp``, ``ki``, ``kd``, ``ema_alpha``, ``delay``).
     """
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from safedrive.ranges import Check, Number, OneOf, Optional, is_number, require
+from safedrive.config.rules import Check, Number, OneOf, Optional, is_number, require
 
 BOOL = OneOf((True, False))
 FINITE = Number()

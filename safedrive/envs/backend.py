@@ -18,8 +18,8 @@ from typing import Any
 
 from omegaconf import MISSING
 
-from safedrive.envpool_config import envpool_kwargs
-from safedrive.ranges import AT_LEAST_ONE, check_table, require
+from safedrive.config.rules import AT_LEAST_ONE, check_table, require
+from safedrive.envs.envpool import envpool_kwargs
 
 
 @dataclass
@@ -57,7 +57,7 @@ class GymBackend:
         import highway_env  # noqa: F401  (registers the scenarios, also inside spawned workers)
         from torchrl.envs import FlattenObservation, GymEnv
 
-        from safedrive.gym_signals import HighwaySafetyReader
+        from safedrive.envs.gym import HighwaySafetyReader
 
         base = GymEnv(
             env_cfg["id"], config=env_cfg["config"], categorical_action_encoding=True, render_mode=render_mode
@@ -103,7 +103,7 @@ class EnvPoolBackend:
     def make_base(self, env_cfg: Mapping[str, Any], render_mode: str | None = None) -> tuple[Any, list[Any]]:
         if render_mode is not None:
             raise ValueError("the envpool backend does not render; use the gym backend for videos")
-        from safedrive.envpool_backend import EnvPoolHighwayEnv
+        from safedrive.envs.envpool_env import EnvPoolHighwayEnv
 
         base = EnvPoolHighwayEnv(
             env_cfg["id"],

@@ -20,17 +20,17 @@ from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import EnvBase
 from tqdm import tqdm
 
-from safedrive.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
-from safedrive.envs import make_env
-from safedrive.errors import NonFiniteError
-from safedrive.guards import collected
-from safedrive.loggers import make_logger
-from safedrive.metrics import batch_metrics
-from safedrive.recorder import Recorder, logs_missing, repair_logs
-from safedrive.resources import cpu_budget
-from safedrive.resume import load_resume_state
-from safedrive.schema import Config, check_config
-from safedrive.variants import build_agent, build_transforms
+from safedrive.agents.guards import collected
+from safedrive.config.errors import NonFiniteError
+from safedrive.config.resume import load_resume_state
+from safedrive.config.schema import Config, check_config
+from safedrive.config.variants import build_agent, build_transforms
+from safedrive.envs.factory import make_env
+from safedrive.training.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
+from safedrive.training.loggers import make_logger
+from safedrive.training.metrics import batch_metrics
+from safedrive.training.recorder import Recorder, logs_missing, repair_logs
+from safedrive.training.resources import cpu_budget
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ does not help, since ``SLOWER`` cannot take the ego below highway-env's lowest t
 
 Lanes are bands ``LANE_WIDTH`` wide around the centres ``0, 4, 8, ...`` m (lane 0 is the leftmost;
 ``LANE_LEFT`` moves to the lane below). A vehicle occupies every lane its 2 m wide body overlaps, so one
-changing lanes blocks both. De-normalisation follows :mod:`safedrive.attribution`.
+changing lanes blocks both. De-normalisation follows :mod:`safedrive.analysis.attribution`.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from safedrive.attribution import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH, denormalize
+from safedrive.analysis.attribution import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH, denormalize
 from transforms._args import check_number
 
 __all__ = ["RulePolicy", "TTCShield", "rule_actor"]

@@ -15,9 +15,9 @@ from tensordict import TensorDictBase
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from safedrive.guards import check_finite, check_loss, compute_losses
-from safedrive.metric_names import LOSS_METRICS
-from safedrive.models import make_actor, make_critic, norms
+from safedrive.agents.guards import check_finite, check_loss, compute_losses
+from safedrive.agents.models import make_actor, make_critic, norms
+from safedrive.analysis.metric_names import LOSS_METRICS
 
 # What ClipPPOLoss and a cost critic read from a minibatch; the batch's other entries are not indexed.
 LOSS_INPUTS = (

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from safedrive.errors import ConfigError
+from safedrive.config.errors import ConfigError
 
 SCENARIOS = {"highway-v0": "highway-v0", "highway-fast-v0": "highway-fast-v0"}
 LANE_WIDTH = 4.0

@@ -7,7 +7,7 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from safedrive.signals import DEVIATION_MODES
+from safedrive.envs.highway import DEVIATION_MODES
 from transforms import ScalarInfoReader
 
 SIGNAL_DTYPES = {

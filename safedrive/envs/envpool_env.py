@@ -21,7 +21,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from safedrive.envpool_config import FEATURES, LANE_WIDTH, N_ACTIONS, envpool_kwargs
+from safedrive.envs.envpool import FEATURES, LANE_WIDTH, N_ACTIONS, envpool_kwargs
 
 
 def add_headings(obs5: torch.Tensor) -> torch.Tensor:

@@ -10,9 +10,9 @@ import imageio.v2 as imageio
 import numpy as np
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from safedrive.backends import GymBackend
-from safedrive.envs import make_env
-from safedrive.loggers import wandb_run_id
+from safedrive.envs.backend import GymBackend
+from safedrive.envs.factory import make_env
+from safedrive.training.loggers import wandb_run_id
 
 
 class FrameRecorder:

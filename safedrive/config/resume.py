@@ -17,9 +17,9 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from safedrive.checkpoint import CHECKPOINT, load_checkpoint
-from safedrive.errors import ConfigError
-from safedrive.schema import check_config, describe_error, typed
+from safedrive.config.errors import ConfigError
+from safedrive.config.schema import check_config, describe_error, typed
+from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 # May differ on resume: they change the display, the device, the thread count or whether the loss is compiled,
 # not what the run learns (beyond float rounding). A saved config that predates one of them takes this command's.

@@ -13,8 +13,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from safedrive import variants
-from safedrive.stats import mean_ci
+from safedrive.analysis.stats import mean_ci
+from safedrive.config import variants
 
 DPI = 100
 CURVE_SIZE = (11.0, 4.0)  # inches: 1100 x 400 pixels

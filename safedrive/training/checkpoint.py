@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from safedrive.errors import ConfigError
+from safedrive.config.errors import ConfigError
 
 CHECKPOINT = "checkpoint.pt"
 FORMAT = 2  # the layout of a checkpoint; load_checkpoint reads this one only

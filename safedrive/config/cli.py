@@ -3,7 +3,7 @@
 Hydra's own argument parser reads the command line and Hydra's own override parser expands the
 sweep (``a=1,2 b=x,y``: the product, as Hydra's basic sweeper does); each job is composed with
 Hydra's compose API, its Hydra settings (``hydra/launcher=...``) included, and checked by the schema
-(:func:`safedrive.schema.check_config`). The first bad job stops the command with one line.
+(:func:`safedrive.config.schema.check_config`). The first bad job stops the command with one line.
 """
 
 from __future__ import annotations
@@ -18,10 +18,10 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from safedrive import schema
-from safedrive.errors import ConfigError
-from safedrive.resume import check_free, check_resume
-from safedrive.variants import CONF_DIR
+from safedrive.config import schema
+from safedrive.config.errors import ConfigError
+from safedrive.config.resume import check_free, check_resume
+from safedrive.config.variants import CONF_DIR
 
 schema.register()
 OmegaConf.register_new_resolver("safedrive.run_dir", lambda resume, default: resume or default, replace=True)

@@ -21,11 +21,9 @@ from hydra.errors import MissingConfigException
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, MissingMandatoryValue, ValidationError
 
-from safedrive import variants
-from safedrive.backends import BACKENDS, Backend, EnvPoolBackend, GymBackend
-from safedrive.env_ranges import check_highway_config
-from safedrive.errors import ConfigError
-from safedrive.ranges import (
+from safedrive.config import variants
+from safedrive.config.errors import ConfigError
+from safedrive.config.rules import (
     AT_LEAST_ONE,
     NON_NEGATIVE,
     POSITIVE,
@@ -36,10 +34,12 @@ from safedrive.ranges import (
     check_table,
     require,
 )
-from safedrive.signals import DEVIATION_MODES
+from safedrive.envs.backend import BACKENDS, Backend, EnvPoolBackend, GymBackend
+from safedrive.envs.highway import DEVIATION_MODES
+from safedrive.envs.ranges import check_highway_config
 
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
-ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.models builds these
+ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these
 WIDTH = Number(1, 65_536, integer=True)
 SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; a resumed run reseeds with seed + frames (+ env index)
 
@@ -68,7 +68,7 @@ class VariantConfig:
     """A variant: its display (``title``, ``colour``, ``order``), its env transforms and its agent.
 
     ``transforms`` maps a name to a ``_target_`` node, built in this order after the env's own entries;
-    ``agent`` is a ``_target_`` node (default: plain PPO). See :mod:`safedrive.variants`.
+    ``agent`` is a ``_target_`` node (default: plain PPO). See :mod:`safedrive.config.variants`.
     """
 
     name: str = MISSING
@@ -205,7 +205,7 @@ def check_device(device: str) -> None:
 
 
 def check_config(cfg: DictConfig) -> Config:
-    """The composed config as checked dataclasses; raises :class:`~safedrive.errors.ConfigError` (one line)."""
+    """The composed config as checked dataclasses; raises :class:`~safedrive.config.errors.ConfigError` (one line)."""
     if OmegaConf.get_type(cfg) is not Config:  # a plain config: a saved config.yaml
         cfg = typed(cfg)
     check_keys(cfg)

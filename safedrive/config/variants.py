@@ -32,10 +32,10 @@ from hydra.errors import InstantiationException
 from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
-from safedrive.errors import ConfigError
+from safedrive.config.errors import ConfigError
 
-CONF_DIR = Path(__file__).resolve().parent.parent / "conf"
-DEFAULT_AGENT = "safedrive.agent.PPOAgent"
+CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
+DEFAULT_AGENT = "safedrive.agents.ppo.PPOAgent"
 
 
 @dataclass(frozen=True)

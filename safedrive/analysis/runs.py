@@ -7,9 +7,9 @@ from typing import Any
 
 from torchrl.modules import ProbabilisticActor
 
-from safedrive.checkpoint import CHECKPOINT
-from safedrive.errors import ConfigError
-from safedrive.models import make_actor
+from safedrive.agents.models import make_actor
+from safedrive.config.errors import ConfigError
+from safedrive.training.checkpoint import CHECKPOINT
 
 
 def find_runs(path: Path) -> list[Path]:

@@ -11,8 +11,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from safedrive.csv_rows import whole_rows
-from safedrive.loggers import wandb_steps
+from safedrive.training.csv_rows import whole_rows
+from safedrive.training.loggers import wandb_steps
 
 Row = tuple[int, dict[str, float]]
 

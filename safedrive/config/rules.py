@@ -4,7 +4,7 @@
 >>> check_table(SimpleNamespace(gamma=1.5), "ppo", {"gamma": Number(0, 1, low_open=True)})
 Traceback (most recent call last):
 ...
-safedrive.errors.ConfigError: ppo.gamma=1.5 is not allowed; ppo.gamma must be in (0, 1]
+safedrive.config.errors.ConfigError: ppo.gamma=1.5 is not allowed; ppo.gamma must be in (0, 1]
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from safedrive.errors import ConfigError
+from safedrive.config.errors import ConfigError
 
 
 def require(ok: bool, key: str, value: Any, allowed: str) -> None:

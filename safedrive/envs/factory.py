@@ -34,8 +34,8 @@ def make_env(
 
     Args:
         env_cfg: the ``env`` config group (``id``, ``config``, ``deviation``, ``max_lateral_offset``).
-        backend: the backend object (:mod:`safedrive.backends`) that makes the base env.
-        transforms: the variant's transforms (:func:`safedrive.variants.build_transforms`), in chain order.
+        backend: the backend object (:mod:`safedrive.envs.backend`) that makes the base env.
+        transforms: the variant's transforms (:func:`safedrive.config.variants.build_transforms`), in chain order.
         seed: seeds the env now (``None``: leave it to the caller or the collector).
         render_mode: highway-env's ``render_mode`` (``"rgb_array"`` renders offscreen); gym backend only.
     """
