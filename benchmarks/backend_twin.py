@@ -33,8 +33,8 @@ from omegaconf import OmegaConf
 
 from safedrive.analysis.stats import mean_ci
 from safedrive.config.cli import composed
-from safedrive.envs.envpool import envpool_kwargs
-from safedrive.fidelity import META_ACTIONS
+from safedrive.envs.backends._envpool_config import envpool_kwargs
+from safedrive.envs.highway import META_ACTIONS
 
 TOLERANCE = 1e-3
 

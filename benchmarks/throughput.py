@@ -32,7 +32,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 from safedrive.agents.models import make_actor
 from safedrive.config.cli import CONF_DIR
 from safedrive.config.schema import check_config
-from safedrive.envs.envpool import envpool_kwargs
+from safedrive.envs.backends._envpool_config import envpool_kwargs
 from safedrive.envs.factory import make_env
 from safedrive.training.trainer import train
 

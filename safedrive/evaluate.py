@@ -43,28 +43,28 @@ from torchrl.envs import ExplorationType
 from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
 from safedrive.analysis.episodes import run_episodes
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
-from safedrive.analysis.runs import find_runs, load_actor, policy_shape
+from safedrive.analysis.runs import find_runs
 from safedrive.analysis.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.analysis.video import log_videos_to_wandb, record_videos
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.schema import SEED_LIMIT
 from safedrive.config.variants import build_transforms
-from safedrive.envs.backend import Backend, EnvPoolBackend, GymBackend
+from safedrive.envs.backend import Backend, backend_class, registry
 from safedrive.envs.factory import make_env
-from safedrive.fidelity import META_ACTIONS, ConstantPolicy
+from safedrive.envs.highway import META_ACTIONS
+from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
 from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 DEFAULT_SEED = 12345
 DEFAULT_ENVS = 10
+DEFAULT_BACKEND = "envpool"  # its results are eval.json; another backend's are eval_<name>.json
 
 
 def eval_backend(name: str, num_envs: int) -> Backend:
     """The evaluation's backend: one highway-env env (gym), or ``num_envs`` EnvPool envs on up to 2 threads."""
-    if name == "gym":
-        return GymBackend(name="gym", num_workers=1)
-    return EnvPoolBackend(name="envpool", num_envs=num_envs, num_threads=min(num_envs, 2))
+    return backend_class(name).evaluation(num_envs)
 
 
 def episode_columns(last: TensorDictBase) -> dict[str, np.ndarray]:
@@ -114,8 +114,9 @@ def measure(
     """``args.episodes`` episodes of ``policy`` on the plain task (with the deployed ``transforms`` only, e.g.
     a shield): metrics, crash attribution, action shares and the shield's share of steps. ``desc`` names the
     progress bar."""
-    num_envs = 1 if args.backend == "gym" else args.num_envs
-    env_fn = partial(make_env, env_cfg, eval_backend(args.backend, num_envs), transforms)
+    backend = eval_backend(args.backend, args.num_envs)
+    num_envs = backend.batch[1]
+    env_fn = partial(make_env, env_cfg, backend, transforms)
     exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
     last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration, desc)
     actions = steps["action"].reshape(-1)
@@ -142,9 +143,10 @@ def measure(
 
 
 def result_name(backend: str, stochastic: bool, bare: bool = False) -> str:
-    """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_gym*.json`` on the gym backend;
-    ``eval_bare*.json`` for the agent without its shield."""
-    parts = ("_bare" if bare else "", "_gym" if backend == "gym" else "", "_stochastic" if stochastic else "")
+    """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_<backend>*.json`` on a backend other
+    than the default (``eval_gym.json``); ``eval_bare*.json`` for the agent without its shield."""
+    on = "" if backend == DEFAULT_BACKEND else f"_{backend}"
+    parts = ("_bare" if bare else "", on, "_stochastic" if stochastic else "")
     return "eval" + "".join(parts) + ".json"
 
 
@@ -234,7 +236,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("path", type=Path, help="a run directory, or a multirun directory of runs")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per run (default 100)")
-    parser.add_argument("--backend", choices=["envpool", "gym"], default="envpool")
+    parser.add_argument("--backend", choices=list(registry()), default=DEFAULT_BACKEND)
     parser.add_argument("--num-envs", type=int, default=DEFAULT_ENVS, help=f"envpool envs (default {DEFAULT_ENVS})")
     parser.add_argument("--seed", type=int, default=DEFAULT_SEED, help=f"evaluation seed (default {DEFAULT_SEED})")
     parser.add_argument(
@@ -268,8 +270,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
     if not 0 <= args.seed <= top:
         parser.error(f"--seed={args.seed} is not allowed; --seed must be in [0, {top}]")
-    if args.backend == "envpool" and args.num_envs > args.episodes:
-        args.num_envs = args.episodes
+    args.num_envs = min(args.num_envs, args.episodes)  # no env without an episode to run
     return args
 
 

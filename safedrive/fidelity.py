@@ -27,58 +27,20 @@ from typing import Any
 
 import torch
 from omegaconf import OmegaConf
-from tensordict import TensorDictBase
-from torchrl.envs import ExplorationType, set_exploration_type
 
 from safedrive.analysis.episodes import run_episodes
-from safedrive.analysis.runs import load_actor, policy_shape
 from safedrive.analysis.stats import mean_ci
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError, OneLineParser
-from safedrive.envs.backend import Backend, EnvPoolBackend, GymBackend
+from safedrive.envs.backend import Backend
+from safedrive.envs.backends.envpool import EnvPoolBackend
+from safedrive.envs.backends.gym import GymBackend
 from safedrive.envs.factory import make_env
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.envs.highway import META_ACTIONS
+from safedrive.policies.reference import ConstantPolicy, RandomPolicy, load_policy
 
-META_ACTIONS = {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
 POLICIES = ["idle", "random", "faster", "slower"]
 METRICS = ("episode length", "crash rate", "mean speed (m/s)", "reward per step")
-
-
-class ConstantPolicy:
-    """Always the same meta-action."""
-
-    def __init__(self, action: int) -> None:
-        self.action = action
-
-    def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        return td.set("action", torch.full(td.batch_size, self.action, dtype=torch.int64))
-
-
-class RandomPolicy:
-    """Uniform meta-actions from its own seeded generator."""
-
-    def __init__(self, seed: int, n_actions: int = 5) -> None:
-        self.generator = torch.Generator().manual_seed(seed)
-        self.n_actions = n_actions
-
-    def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        return td.set("action", torch.randint(self.n_actions, td.batch_size, generator=self.generator))
-
-
-class TrainedPolicy:
-    """A trained actor, deterministic (its most likely meta-action); picklable, for worker processes."""
-
-    def __init__(self, actor: torch.nn.Module) -> None:
-        self.actor = actor
-
-    def __call__(self, td: TensorDictBase) -> TensorDictBase:
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            return self.actor(td)
-
-
-def load_policy(checkpoint: Path) -> TrainedPolicy:
-    state = load_checkpoint(checkpoint)
-    return TrainedPolicy(load_actor(state, *policy_shape(state)))
 
 
 def episodes(
@@ -110,7 +72,7 @@ def compare(
         results = {}
         for backend, backend_cfg in backends.items():
             env_fn = partial(make_env, env_cfg, backend_cfg)  # the plain task: no safety transforms
-            workers = backend_cfg.num_workers if isinstance(backend_cfg, GymBackend) else 1
+            workers = backend_cfg.episode_workers
             results[backend] = episodes(env_fn, policy, count, seed, f"{name} ({backend})", workers)
         for metric in METRICS:
             row: dict[str, Any] = {"policy": name, "metric": metric}
@@ -155,7 +117,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error(str(error))
     backends: dict[str, Backend] = {
         "gym": GymBackend(name="gym", num_workers=args.gym_workers),
-        "envpool": EnvPoolBackend(name="envpool", num_envs=1, num_threads=1),
+        "envpool": EnvPoolBackend.evaluation(1),
     }
     policies: dict[str, Callable] = {}
     for name in args.policies:

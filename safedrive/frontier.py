@@ -31,6 +31,8 @@ from safedrive.analysis.behaviour import behaviour
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError, OneLineParser
+from safedrive.config.resume import not_results
+from safedrive.config.saved import flat, load_saved
 from safedrive.report import Run, load_runs
 
 AXES = ("collisions_per_100km", "env_return")
@@ -41,17 +43,6 @@ COLUMNS = {
     "mean_speed": "mean speed (m/s)",
     "episode_length": "episode length",
 }
-SAME_FOR_ALL = ("seed", "resume", "progress", "device", "torch_threads", "backend.num_threads")  # not results
-
-
-def _flat(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in node.items():
-        if isinstance(value, Mapping):
-            out |= _flat(value, f"{prefix}{key}.")
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def labels(runs: Sequence[Run]) -> dict[Path, str]:
@@ -59,10 +50,9 @@ def labels(runs: Sequence[Run]) -> dict[Path, str]:
     that differ between any runs (``obs_norm=True``); inside it, those that differ between runs of that variant
     (``cost_limit=0.3``). A key that a run's config lacks (an older run) reads as today's default."""
     # a key that an older run's config lacks (added since) reads as today's default, not as a difference
-    defaults = {k: v for k, v in _flat(OmegaConf.to_container(composed(), resolve=True)).items() if k[:8] != "variant."}
-    configs = {
-        run.path: defaults | _flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs
-    }
+    same_for_all = {"seed", *not_results()}  # not results
+    defaults = {k: v for k, v in flat(OmegaConf.to_container(composed(), resolve=True)).items() if k[:8] != "variant."}
+    configs = {run.path: defaults | flat(OmegaConf.to_container(load_saved(run.path))) for run in runs}
 
     def differ(key: str, among: Sequence[Run]) -> bool:
         return len({str(configs[other.path].get(key)) for other in among}) > 1
@@ -73,7 +63,7 @@ def labels(runs: Sequence[Run]) -> dict[Path, str]:
         keys = sorted(
             key
             for key in configs[run.path]
-            if key not in SAME_FOR_ALL and differ(key, same if key.startswith("variant.") else runs)
+            if key not in same_for_all and differ(key, same if key.startswith("variant.") else runs)
         )
         parts = [f"{key.rsplit('.', 1)[-1]}={configs[run.path][key]}" for key in keys]
         out[run.path] = " ".join([run.variant, *parts])

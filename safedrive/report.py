@@ -38,7 +38,9 @@ from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config import variants
 from safedrive.config.errors import ConfigError, OneLineParser
-from safedrive.training.csv_rows import whole_rows
+from safedrive.config.resume import not_results
+from safedrive.config.saved import flat, load_saved
+from safedrive.training.logs import whole_rows
 
 EVAL_FILES = ("eval.json", "eval_stochastic.json", "eval_gym.json", "eval_gym_stochastic.json")
 EVAL_SETUP = ("episodes", "policy", "backend", "eval_seed")
@@ -92,7 +94,7 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
             raise ConfigError(
                 f"{run_dir} has no CSV logs in {csv_dir} (trained with logger.csv off?); the report reads them"
             )
-        cfg = OmegaConf.load(run_dir / "config.yaml")
+        cfg = load_saved(run_dir)
         scalars = read_scalars(csv_dir)
         missing = [name for name in (*CURVES, "train/episodes") if not scalars.get(name)]
         if missing:
@@ -106,26 +108,14 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
     return runs
 
 
-# Keys that may differ between the seeds of one variant: the seed, and what a resume may change (the
-# display, the device, the thread counts; safedrive/config/resume.py), which does not change the results.
-POOL_FREE = ("seed", "progress", "device", "torch_threads", "resume", "backend.num_threads")
-
-
-def flat(node: Any, prefix: str = "") -> dict[str, Any]:
-    """A nested config as ``{"dotted.key": value}``."""
-    if not isinstance(node, dict):
-        return {prefix.rstrip("."): node}
-    return {key: value for name, child in node.items() for key, value in flat(child, f"{prefix}{name}.").items()}
-
-
 def pooling_warnings(groups: dict[str, list[Run]]) -> list[str]:
     """One sentence per variant whose runs are not seeds of one config: a key that differs, a repeated seed."""
     found = []
     for name, runs in groups.items():
-        configs = [flat(OmegaConf.to_container(OmegaConf.load(run.path / "config.yaml"))) for run in runs]
+        configs = [flat(OmegaConf.to_container(load_saved(run.path))) for run in runs]
         first = configs[0]
         for run, config in zip(runs[1:], configs[1:], strict=True):
-            keys = sorted((first.keys() | config.keys()) - set(POOL_FREE))
+            keys = sorted((first.keys() | config.keys()) - {"seed", *not_results()})  # seeds of one config
             key = next((k for k in keys if (k in first, first.get(k)) != (k in config, config.get(k))), None)
             if key is not None:
                 there, here = (repr(c[key]) if key in c else "absent" for c in (first, config))

@@ -6,10 +6,15 @@
 
 The command line is checked first (every job of a sweep, before any starts, in well under a second: torch
 and TorchRL are not loaded yet); then Hydra runs each job: :func:`safedrive.training.trainer.train`.
+
+A finished job ends with one line: its run directory, its final env return and the command that evaluates it.
+Ctrl-C or SIGTERM (a Slurm preemption) stops a job with one line: the frames reached, the checkpoint kept and the
+command that resumes it; the exit code is 130 or 143. A bad config exits with 2, a NaN in training with 3.
 """
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -18,7 +23,7 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError, NonFiniteError
+from safedrive.config.errors import ConfigError, NonFiniteError, Stopped, Terminated
 from safedrive.config.resume import resume_config, run_lock
 from safedrive.training.resources import cpu_budget
 
@@ -27,19 +32,31 @@ from safedrive.training.resources import cpu_budget
 def main(cfg: DictConfig) -> None:
     hydra_cfg = HydraConfig.get()
     run_dir = Path(cfg.resume) if cfg.resume is not None else Path(hydra_cfg.runtime.output_dir)
+    previous = signal.signal(signal.SIGTERM, _terminate)  # a Slurm preemption stops the run as Ctrl-C does
     try:
         if cfg.resume is not None:
             cfg = resume_config(cfg, run_dir)
         with run_lock(run_dir):
-            from safedrive.training.trainer import train  # torch and TorchRL load here, once the config is checked
+            from safedrive.training import trainer  # torch and TorchRL load here, once the config is checked
 
-            train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
-    except ConfigError as error:
+            trainer.train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
+            print(trainer.closing_line(run_dir))
+    except (ConfigError, NonFiniteError) as error:
         print(f"error: {error}", file=sys.stderr)
-        sys.exit(2)
-    except NonFiniteError as error:
-        print(f"error: {error}", file=sys.stderr)
-        sys.exit(3)
+        sys.exit(2 if isinstance(error, ConfigError) else 3)
+    except Stopped as stop:
+        print(stop, file=sys.stderr)
+        sys.exit(stop.exit_code)
+    except (KeyboardInterrupt, Terminated) as stop:  # before training started: nothing to keep
+        signum = getattr(stop, "signum", signal.SIGINT)
+        print(f"stopped by {signal.Signals(signum).name} before training started", file=sys.stderr)
+        sys.exit(128 + signum)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _terminate(signum: int, frame: object) -> None:
+    raise Terminated(signum)
 
 
 def cli() -> None:

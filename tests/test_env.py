@@ -13,7 +13,7 @@ from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
-from safedrive.envs.gym import HighwaySafetyReader
+from safedrive.envs.backends._gym_signals import HighwaySafetyReader
 
 VARIANTS = ["baseline", "soft", "hard"]
 

@@ -8,7 +8,7 @@ from conftest import FAST, TINY_PPO, compose_cfg, env_of, plain
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
-from safedrive.envs.envpool_env import EnvPoolHighwayEnv, add_headings, lane_position
+from safedrive.envs.backends._envpool_env import EnvPoolHighwayEnv, add_headings, lane_position
 from safedrive.training.trainer import train
 
 ENVPOOL = ["backend=envpool", "backend.num_envs=4", "backend.num_threads=1"]

@@ -11,9 +11,9 @@ import pytest
 import torch
 
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
-from safedrive.analysis.runs import load_actor, policy_shape
 from safedrive.analysis.video import record_videos
 from safedrive.evaluate import main, summarize
+from safedrive.policies.reference import load_actor, policy_shape
 from safedrive.training.checkpoint import load_checkpoint
 
 

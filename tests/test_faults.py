@@ -218,7 +218,7 @@ def test_a_csv_row_cut_by_a_kill_is_dropped(tail, tmp_path, capsys):
 
 
 def test_the_report_keeps_the_recorders_rule_for_whole_rows(tmp_path):
-    from safedrive.training.recorder import whole_rows
+    from safedrive.training.logs import whole_rows
 
     path = tmp_path / "m.csv"
     path.write_text("64,0.5\nbroken\n128,1e3\n192,0.7\n256,0.")

@@ -8,8 +8,10 @@ import pytest
 import torch
 from conftest import compose_cfg, plain
 
-from safedrive.envs.backend import EnvPoolBackend, GymBackend
-from safedrive.fidelity import METRICS, ConstantPolicy, RandomPolicy, compare, markdown
+from safedrive.envs.backends.envpool import EnvPoolBackend
+from safedrive.envs.backends.gym import GymBackend
+from safedrive.fidelity import METRICS, compare, markdown
+from safedrive.policies.reference import ConstantPolicy, RandomPolicy
 
 
 def test_both_backends_agree_on_a_small_sample(capsys):
@@ -42,7 +44,7 @@ def test_a_trained_checkpoint_loads_as_a_deterministic_policy(tmp_path):
     from conftest import TINY_PPO
     from tensordict import TensorDict
 
-    from safedrive.fidelity import load_policy
+    from safedrive.policies.reference import load_policy
     from safedrive.training.trainer import train
 
     cfg = compose_cfg("backend.num_envs=4", *TINY_PPO, "logger=none", "progress=false")

@@ -7,7 +7,6 @@ import math
 
 import pytest
 import torch
-from omegaconf import OmegaConf
 
 from safedrive.agents.multiplier import Lagrange
 
@@ -148,17 +147,6 @@ def test_update_rejects_non_finite_costs(cost):
     assert lagrange.value == 0.0
 
 
-def test_from_config_reads_a_dictconfig_and_ignores_the_other_rules_keys():
-    cfg = OmegaConf.create({"rule": "pid", "cost_limit": 0.1, "kp": 1.0, "ki": 0.5, "kd": 2.0, "lr": 0.3})
-    lagrange = Lagrange.from_config({**cfg, "ema_alpha": 0.5, "delay": 2, "init": 0.2, "max": 10.0})
+def test_the_pid_rule_with_every_key_set():
+    lagrange = Lagrange(0.1, "pid", kp=1.0, ki=0.5, kd=2.0, lr=0.3, ema_alpha=0.5, delay=2, init=0.2, max=10.0)
     assert run(lagrange, [0.5, 0.9]) == pytest.approx([0.8, 1.8])
-    assert Lagrange.from_config(cfg).rule == "pid"
-    assert Lagrange.from_config({"cost_limit": 0.2}).rule == "gradient"
-
-
-@pytest.mark.parametrize(
-    "cfg, match", [({"cost_limit": 0.1, "learning_rate": 0.1}, "learning_rate"), ({"rule": "pid"}, "cost_limit")]
-)
-def test_from_config_rejects_unknown_and_missing_keys(cfg, match):
-    with pytest.raises(ValueError, match=match):
-        Lagrange.from_config(cfg)

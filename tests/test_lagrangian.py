@@ -70,7 +70,7 @@ def test_resume_restores_lambda(lagrangian_run, tmp_path):
     "override, message",
     [
         ("variant.agent.cost_limit=-0.1", "variant.agent.cost_limit=-0.1 is not allowed"),
-        ("variant.agent.multiplier.lr=0", "variant.agent.multiplier.lr=0.0 is not allowed; "),
+        ("variant.agent.multiplier.lr=0", "variant.agent.multiplier.lr=0 is not allowed; "),
         ("variant.agent.multiplier.max=0.5", "variant.agent.multiplier.max=0.5 is not allowed; "),
         ("variant.agent.multiplier.rule=adam", "variant.agent.multiplier.rule='adam' is not allowed; "),
         ("variant.agent.cost_gamma=1.5", "variant.agent.cost_gamma=1.5 is not allowed"),

@@ -12,7 +12,8 @@ import pytest
 import yaml
 from conftest import TINY_ENVPOOL
 
-from safedrive.envs.backend import EnvPoolBackend, GymBackend
+from safedrive.envs.backends.envpool import EnvPoolBackend
+from safedrive.envs.backends.gym import GymBackend
 from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.resources import cpu_budget
 

@@ -85,7 +85,7 @@ def test_batch_metrics_leave_out_episode_means_when_no_episode_ended():
 
 def test_running_norm_matches_the_pooled_moments_and_travels_with_the_policy():
     from safedrive.agents.models import RunningNorm, norms
-    from safedrive.analysis.runs import load_actor
+    from safedrive.policies.reference import load_actor
 
     first, second = torch.randn(50, 70) * 3 + 1, torch.randn(30, 70) * 0.5 - 2
     norm = RunningNorm(70)

@@ -20,8 +20,8 @@ from omegaconf import OmegaConf
 from safedrive.config.cli import check_command_line
 from safedrive.config.errors import ConfigError
 from safedrive.training.checkpoint import load_checkpoint, rng_state, set_rng_state
-from safedrive.training.loggers import wandb_steps
-from safedrive.training.recorder import repair_logs, truncate_csv
+from safedrive.training.logs import truncate_csv, wandb_steps
+from safedrive.training.recorder import repair_logs
 from safedrive.training.trainer import train
 
 BATCH = 64

@@ -106,7 +106,7 @@ def test_rejects_bad_arguments(kwargs):
 def test_a_collector_runs_the_rule_on_the_envpool_backend():
     from torchrl.collectors import Collector
 
-    from safedrive.envs.envpool_env import EnvPoolHighwayEnv
+    from safedrive.envs.backends._envpool_env import EnvPoolHighwayEnv
 
     cfg = OmegaConf.to_container(OmegaConf.load(HIGHWAY_YAML), resolve=True)
     env = EnvPoolHighwayEnv(cfg["id"], {**cfg["config"], "duration": 20}, num_envs=2, num_threads=1, seed=3)

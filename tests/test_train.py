@@ -8,7 +8,7 @@ from pathlib import Path
 import torch
 from conftest import FAST, TINY_PPO, compose_cfg
 
-from safedrive.training.loggers import wandb_steps
+from safedrive.training.logs import wandb_steps
 from safedrive.training.trainer import train
 
 

@@ -3,21 +3,33 @@
 This package depends on torch, tensordict and torchrl only; it knows nothing of any
 particular environment. The safety transforms read boolean ``collision`` and
 ``deviation`` entries (names configurable) that the env or an info reader provides.
+
+The transforms load on first use (``transforms.RewardBlend``), so that ``transforms._args``, the value rules that
+safedrive's config checks share, imports no torch.
 """
 
-from transforms.cost import SafetyCost
-from transforms.episode import EpisodeSum, KeepReward
-from transforms.info import ScalarInfoReader
-from transforms.reward_blend import RewardBlend
-from transforms.safety_terminate import SafetyTerminate
-from transforms.shield import ActionShield
+from __future__ import annotations
 
-__all__ = [
-    "ActionShield",
-    "EpisodeSum",
-    "KeepReward",
-    "RewardBlend",
-    "SafetyCost",
-    "SafetyTerminate",
-    "ScalarInfoReader",
-]
+import importlib
+from typing import Any
+
+_MODULES = {
+    "ActionShield": "transforms.shield",
+    "EpisodeSum": "transforms.episode",
+    "KeepReward": "transforms.episode",
+    "RewardBlend": "transforms.reward_blend",
+    "SafetyCost": "transforms.cost",
+    "SafetyTerminate": "transforms.safety_terminate",
+    "ScalarInfoReader": "transforms.info",
+}
+__all__ = sorted(_MODULES)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _MODULES:
+        raise AttributeError(f"module 'transforms' has no attribute {name!r}")
+    return getattr(importlib.import_module(_MODULES[name]), name)
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *__all__])

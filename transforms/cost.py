@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import math
-
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
+from transforms._args import NON_NEGATIVE, check
 from transforms._reset import reset_entry
 
 __all__ = ["SafetyCost"]
@@ -69,9 +68,7 @@ class SafetyCost(Transform):
         out_key: NestedKey = "cost",
         reset_key: NestedKey = "_reset",
     ) -> None:
-        weight = float(deviation_weight)
-        if not math.isfinite(weight) or weight < 0:
-            raise ValueError(f"deviation_weight must be finite and >= 0, got {deviation_weight}")
+        weight = float(check("deviation_weight", deviation_weight, NON_NEGATIVE))
         super().__init__(in_keys=[collision_key, deviation_key], out_keys=[out_key])
         self.deviation_weight = weight
         self.reset_key = reset_key

@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Composite
 
-from transforms._args import ArgumentError, check_number
+from transforms._args import NON_NEGATIVE, Number, OneOf, check
 from transforms.episode import EpisodeSum
 
 __all__ = ["RewardBlend"]
@@ -74,11 +74,10 @@ class RewardBlend(EpisodeSum):
         deviation_key: NestedKey = "deviation",
         count_keys: tuple[NestedKey, NestedKey] = ("blend_n_col", "blend_n_dev"),
     ) -> None:
-        check_number("alpha", alpha, "in [0, 1)", low=0.0, high=1.0)
-        check_number("collision_penalty", collision_penalty, ">= 0", low=0.0)
-        check_number("deviation_penalty", deviation_penalty, ">= 0", low=0.0)
-        if count not in COUNT_MODES:
-            raise ArgumentError("count", count, f"one of {list(COUNT_MODES)}")
+        check("alpha", alpha, Number(0, 1, high_open=True))
+        check("collision_penalty", collision_penalty, NON_NEGATIVE)
+        check("deviation_penalty", deviation_penalty, NON_NEGATIVE)
+        check("count", count, OneOf(COUNT_MODES))
         super().__init__([collision_key, deviation_key], list(count_keys), dtype=torch.int64)
         if count == "step":
             self.out_keys = []  # no running counts to write

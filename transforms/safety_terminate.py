@@ -6,7 +6,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-from transforms._args import check_number
+from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, Optional, check
 from transforms.episode import EpisodeSum
 
 __all__ = ["SafetyTerminate"]
@@ -81,15 +81,14 @@ class SafetyTerminate(EpisodeSum):
         truncated_key: NestedKey = "truncated",
         count_keys: tuple[NestedKey, NestedKey] = ("n_col", "n_dev"),
     ) -> None:
-        check_number("max_collisions", max_collisions, "an integer >= 1", low=1, integer=True)
-        if max_deviations is not None:
-            check_number("max_deviations", max_deviations, "an integer >= 1, or null to disable", low=1, integer=True)
+        check("max_collisions", max_collisions, AT_LEAST_ONE)
+        check("max_deviations", max_deviations, Optional(AT_LEAST_ONE, "null to disable"))
         for name, value in (
             ("collision_penalty", collision_penalty),
             ("deviation_penalty", deviation_penalty),
             ("safe_bonus", safe_bonus),
         ):
-            check_number(name, value, ">= 0", low=0.0)
+            check(name, value, NON_NEGATIVE)
         super().__init__([collision_key, deviation_key], list(count_keys), dtype=torch.int64, done_key=done_key)
         self.max_collisions = max_collisions
         self.max_deviations = max_deviations

@@ -10,7 +10,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite
 from torchrl.envs.transforms import Transform
 
-from transforms._args import check_number
+from transforms._args import NON_NEGATIVE, check
 from transforms._reset import reset_entry
 
 __all__ = ["ActionShield"]
@@ -76,7 +76,7 @@ class ActionShield(Transform):
     ) -> None:
         if not callable(shield):
             raise TypeError(f"shield must be callable (observation, action) -> action, got {type(shield).__name__}")
-        check_number("penalty", penalty, "a finite number >= 0", low=0.0)
+        check("penalty", penalty, NON_NEGATIVE)
         super().__init__(in_keys=[], out_keys=[out_key])
         self.shield = shield
         self.penalty = float(penalty)

@@ -23,7 +23,7 @@ from torchrl.objectives.value import GAE
 from safedrive.agents.models import make_critic
 from safedrive.agents.multiplier import Lagrange
 from safedrive.agents.ppo import PPOAgent, adam, ppo_update
-from transforms._args import ArgumentError, check_number
+from transforms._args import NON_NEGATIVE, UNIT_OPEN_LOW, ArgumentError, check
 
 
 class LagrangianAgent(PPOAgent):
@@ -39,8 +39,8 @@ class LagrangianAgent(PPOAgent):
 
     def __init__(self, cost_limit: float, cost_gamma: float, cost_lambda: float, multiplier: Mapping[str, Any]) -> None:
         for name, value in (("cost_gamma", cost_gamma), ("cost_lambda", cost_lambda)):
-            check_number(name, value, "in (0, 1]", low=1e-12, high=1.0 + 1e-12)
-        check_number("cost_limit", cost_limit, "a finite number >= 0", low=0.0)
+            check(name, value, UNIT_OPEN_LOW)
+        check("cost_limit", cost_limit, NON_NEGATIVE)
         self.cost_gamma, self.cost_lambda = cost_gamma, cost_lambda
         try:
             self.lagrange = Lagrange(cost_limit, **dict(multiplier))

@@ -15,23 +15,14 @@ checkpoint read with ``torch.load(weights_only=True)`` and a resumed run continu
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
-from numbers import Integral, Real
 from typing import Any
 
-from transforms._args import ArgumentError
+from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, UNIT_OPEN_LOW, Number, OneOf, check
 
 __all__ = ["RULES", "Lagrange"]
 
 RULES = ("gradient", "pid")
-_CONFIG_KEYS = ("cost_limit", "rule", "init", "max", "lr", "kp", "ki", "kd", "ema_alpha", "delay")
-
-
-def _number(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(float(value)):
-        raise ArgumentError(name, value, "a finite number")
-    return float(value)
 
 
 class Lagrange:
@@ -81,56 +72,19 @@ class Lagrange:
         ema_alpha: float = 0.1,
         delay: int = 10,
     ) -> None:
-        if rule not in RULES:
-            raise ArgumentError("rule", rule, f"one of {list(RULES)}")
-        self.rule = rule
-        self.cost_limit = _number("cost_limit", cost_limit)
-        self.init, self.max = _number("init", init), _number("max", max)
-        self.lr = _number("lr", lr)
-        self.kp, self.ki, self.kd = _number("kp", kp), _number("ki", ki), _number("kd", kd)
-        self.ema_alpha = _number("ema_alpha", ema_alpha)
-        if isinstance(delay, bool) or not isinstance(delay, Integral) or delay < 1:
-            raise ArgumentError("delay", delay, "an integer >= 1")
-        self.delay = int(delay)
-        self._check_ranges()
+        self.rule = check("rule", rule, OneOf(RULES))
+        self.cost_limit = float(check("cost_limit", cost_limit, NON_NEGATIVE))
+        self.init = float(check("init", init, NON_NEGATIVE))
+        self.max = float(check("max", max, Number(self.init, text=f">= init ({self.init})")))
+        self.lr = float(check("lr", lr, POSITIVE))
+        self.kp, self.ki, self.kd = (float(check(k, v, NON_NEGATIVE)) for k, v in (("kp", kp), ("ki", ki), ("kd", kd)))
+        self.ema_alpha = float(check("ema_alpha", ema_alpha, UNIT_OPEN_LOW))
+        self.delay = int(check("delay", delay, AT_LEAST_ONE))
         self._value = self.init
         self._integral = self.init
         self._cost_ema: float | None = None
         self._history: list[float] = []
         self._updates = 0
-
-    def _check_ranges(self) -> None:
-        checks = [
-            ("cost_limit", self.cost_limit >= 0, ">= 0"),
-            ("init", self.init >= 0, ">= 0"),
-            ("max", self.max >= self.init, f">= init ({self.init})"),
-            ("lr", self.lr > 0, "> 0"),
-            ("kp", self.kp >= 0, ">= 0"),
-            ("ki", self.ki >= 0, ">= 0"),
-            ("kd", self.kd >= 0, ">= 0"),
-            ("ema_alpha", 0 < self.ema_alpha <= 1, "in (0, 1]"),
-        ]
-        for name, ok, bound in checks:
-            if not ok:
-                raise ArgumentError(name, getattr(self, name), bound)
-
-    @classmethod
-    def from_config(cls, cfg: Mapping[str, Any]) -> Lagrange:
-        """Builds a multiplier from a mapping of config keys (a dict or an OmegaConf ``DictConfig``).
-
-        ``cost_limit`` is required; the other keys are the constructor's and may be left out. Keys of
-        the rule not chosen are accepted and ignored, so one config can hold both rules' settings.
-
-        Raises:
-            ValueError: a key is unknown, ``cost_limit`` is missing, or a value is out of range.
-        """
-        unknown = sorted(str(key) for key in cfg if key not in _CONFIG_KEYS)
-        if unknown:
-            raise ValueError(f"unknown lagrange config keys: {', '.join(unknown)}; allowed: {', '.join(_CONFIG_KEYS)}")
-        if "cost_limit" not in cfg:
-            raise ValueError("cost_limit is required in the lagrange config")
-        kwargs = {key: cfg[key] for key in _CONFIG_KEYS if key in cfg}
-        return cls(kwargs.pop("cost_limit"), kwargs.pop("rule", "gradient"), **kwargs)
 
     @property
     def value(self) -> float:
@@ -143,7 +97,7 @@ class Lagrange:
         Raises:
             ValueError: ``episode_cost`` is not a finite number.
         """
-        cost = _number("episode_cost", float(episode_cost))
+        cost = float(check("episode_cost", float(episode_cost), Number()))
         self._updates += 1
         if self.rule == "gradient":
             self._value = min(max(self._value + self.lr * (cost - self.cost_limit), 0.0), self.max)

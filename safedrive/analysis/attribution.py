@@ -23,6 +23,16 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
+from safedrive.analysis.metric_names import CRASH_CLASSES
+from safedrive.envs.highway import (
+    ACTION_NAMES,
+    FEATURES,
+    LANE_WIDTH,
+    VEHICLE_LENGTH,
+    VEHICLE_WIDTH,
+    feature_half_ranges,
+)
+
 __all__ = [
     "ACTION_NAMES",
     "CONTACT_GAP",
@@ -36,15 +46,6 @@ __all__ = [
     "denormalize",
 ]
 
-FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
-# highway_env.envs.common.action.DiscreteMetaAction.ACTIONS_ALL, in index order
-ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
-CRASH_CLASSES = ("ego_into_other", "other_into_ego", "unknown")
-
-MAX_SPEED = 40.0  # highway_env Vehicle.MAX_SPEED, m/s
-LANE_WIDTH = 4.0  # highway_env AbstractLane.DEFAULT_WIDTH, m
-VEHICLE_LENGTH = 5.0  # highway_env Vehicle.LENGTH, m
-VEHICLE_WIDTH = 2.0  # highway_env Vehicle.WIDTH, m
 # The episode ends at the end of the policy step in which the crash happened: for the rest of that step
 # (up to 1 s at policy_frequency 1) the crashed vehicles brake, keep their headings or spin, and drift
 # apart. Measured on highway-env 1.12 with the Table-1 config (250 crashes, random and IDLE policies), the
@@ -58,9 +59,7 @@ TensorLike = torch.Tensor | np.ndarray | Sequence[float]
 
 def feature_scales(lanes_count: int) -> torch.Tensor:
     """The half-ranges that normalise each of the 7 features (presence and heading are not scaled)."""
-    if lanes_count < 1:
-        raise ValueError(f"lanes_count must be >= 1, got {lanes_count}")
-    return torch.tensor([1.0, 5 * MAX_SPEED, LANE_WIDTH * lanes_count, 2 * MAX_SPEED, 2 * MAX_SPEED, 1.0, 1.0])
+    return torch.tensor(feature_half_ranges(lanes_count))
 
 
 def denormalize(observation: TensorLike, lanes_count: int) -> torch.Tensor:

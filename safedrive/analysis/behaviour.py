@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-CLASSES = ("ego_into_other", "other_into_ego", "unknown")
+from safedrive.analysis.metric_names import CRASH_CLASSES as CLASSES
 
 
 def behaviour(groups: Mapping[str, Sequence[Any]], eval_file: str) -> list[str]:

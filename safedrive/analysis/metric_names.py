@@ -28,3 +28,5 @@ EVAL_METRICS = {
     "distance": "distance (m)",
     "collisions_per_100km": "collisions / 100 km",
 }
+# Who ran into whom, from the last observation of a crashed episode (safedrive.analysis.attribution).
+CRASH_CLASSES = ("ego_into_other", "other_into_ego", "unknown")

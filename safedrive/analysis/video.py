@@ -10,9 +10,9 @@ import imageio.v2 as imageio
 import numpy as np
 from torchrl.envs import ExplorationType, set_exploration_type
 
-from safedrive.envs.backend import GymBackend
+from safedrive.envs.backends.gym import GymBackend
 from safedrive.envs.factory import make_env
-from safedrive.training.loggers import wandb_run_id
+from safedrive.training.logs import wandb_run_id
 
 
 class FrameRecorder:
@@ -36,7 +36,7 @@ def record_videos(
 ) -> list[Path]:
     """Writes ``count`` episodes of ``actor`` on the plain task to ``out_dir/episode_<j>.mp4`` (seed ``seed + j``)."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    env = make_env(cfg["env"], GymBackend(name="gym", num_workers=1), render_mode="rgb_array")
+    env = make_env(cfg["env"], GymBackend.evaluation(1), render_mode="rgb_array")
     raw = env.base_env._env.unwrapped
     paths = []
     exploration = ExplorationType.RANDOM if stochastic else ExplorationType.DETERMINISTIC

@@ -1,18 +1,20 @@
 """The command line, checked before any job starts: every job of a sweep is composed and checked.
 
-Hydra's own argument parser reads the command line and Hydra's own override parser expands the
-sweep (``a=1,2 b=x,y``: the product, as Hydra's basic sweeper does); each job is composed with
-Hydra's compose API, its Hydra settings (``hydra/launcher=...``) included, and checked by the schema
-(:func:`safedrive.config.schema.check_config`). The first bad job stops the command with one line.
+Hydra's own argument parser (the one ``hydra.main`` uses) reads the command line, and Hydra's basic sweeper
+expands the sweep (``a=1,2 b=x,y``: the product); each job is composed with Hydra's compose API, its Hydra settings
+(``hydra/launcher=...``) included, and checked by the schema (:func:`safedrive.config.schema.check_config`). The
+first bad job stops the command with one line. This happens before ``hydra.main``: Hydra composes a run's config
+before its callbacks run and reports a composition error in several lines, and it writes a run's ``.hydra/``
+record before the task starts, so a refusal decided later would come too late.
 """
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Sequence
 from pathlib import Path
 
 from hydra import compose, initialize_config_dir
+from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
 from hydra._internal.utils import get_args_parser
 from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override
@@ -37,16 +39,13 @@ def parse_overrides(overrides: Sequence[str]) -> list[Override]:
         raise ConfigError(schema.describe_error(error)) from None
 
 
-def sweep_jobs(overrides: Sequence[Override]) -> list[list[str]]:
-    """Each job's overrides: the product of the sweep overrides' values, in command-line order."""
-    choices = []
-    for override in overrides:
-        if override.is_sweep_override():
-            key = override.get_key_element()
-            choices.append([f"{key}={value}" for value in override.sweep_string_iterator()])
-        else:
-            choices.append([override.input_line])
-    return [list(job) for job in itertools.product(*choices)]
+def sweep_jobs(overrides: list[Override]) -> list[list[str]]:
+    """Each job's overrides, as Hydra's basic sweeper makes them (the product of the sweep values)."""
+    try:
+        (jobs,) = BasicSweeper.split_arguments(overrides, max_batch_size=None)
+    except Exception as error:  # a sweep the basic sweeper does not take (a range or an interval)
+        raise ConfigError(schema.describe_error(error)) from None
+    return jobs
 
 
 def compose_job(overrides: list[str]) -> tuple[DictConfig, Path]:

@@ -18,20 +18,28 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from safedrive.config.errors import ConfigError
+from safedrive.config.saved import load_saved
 from safedrive.config.schema import check_config, describe_error, typed
+from safedrive.envs.backend import resource_keys
 from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 # May differ on resume: they change the display, the device, the thread count or whether the loss is compiled,
 # not what the run learns (beyond float rounding). A saved config that predates one of them takes this command's.
 RESUME_OVERRIDES = ("progress", "device", "torch_threads", "ppo.compile")
-RESOURCE_KEYS = ("backend.num_threads",)  # capped per job at its CPUs; EnvPool's results do not depend on it
 RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
+
+
+def not_results() -> tuple[str, ...]:
+    """The keys that change neither what a run learns nor its results: the resume itself, what a resume may change,
+    and the backends' resource keys (capped per job at its CPUs). The seeds of one config differ only in these and
+    in ``seed``."""
+    return ("resume", *RESUME_OVERRIDES, *resource_keys())
 
 
 def config_difference(saved: Mapping[str, Any], current: Mapping[str, Any], prefix: str = "") -> str | None:
     """The first key where two plain configs differ, as ``key: saved there, current here``; None if equal."""
     for key in sorted(set(saved) | set(current), key=str):
-        if f"{prefix}{key}" in (*RESUME_OVERRIDES, "resume", *RESOURCE_KEYS):
+        if f"{prefix}{key}" in not_results():
             continue
         a, b = saved.get(key, "<absent>"), current.get(key, "<absent>")
         if isinstance(a, Mapping) and isinstance(b, Mapping):
@@ -63,7 +71,7 @@ def check_resume(run_dir: Path, overrides: Sequence[str], cfg: DictConfig) -> No
             f"(allowed with resume: {', '.join(RESUME_OVERRIDES)})"
         )
     try:
-        check_config(typed(with_current(OmegaConf.load(run_dir / "config.yaml"), cfg)))
+        check_config(typed(with_current(load_saved(run_dir), cfg)))
     except ConfigError as error:
         raise ConfigError(f"resume={str(run_dir)!r}: its config.yaml: {error}") from None
     except Exception as error:  # a config.yaml that is not one of this safedrive's
@@ -72,7 +80,7 @@ def check_resume(run_dir: Path, overrides: Sequence[str], cfg: DictConfig) -> No
 
 def resume_config(cfg: DictConfig, run_dir: Path) -> DictConfig:
     """The saved config of ``run_dir``, with this command's values of :data:`RESUME_OVERRIDES`."""
-    saved = with_current(OmegaConf.load(run_dir / "config.yaml"), cfg)
+    saved = with_current(load_saved(run_dir), cfg)
     saved.resume = None
     return typed(saved)
 

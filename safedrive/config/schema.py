@@ -34,7 +34,7 @@ from safedrive.config.rules import (
     check_table,
     require,
 )
-from safedrive.envs.backend import BACKENDS, Backend, EnvPoolBackend, GymBackend
+from safedrive.envs.backend import Backend, registry
 from safedrive.envs.highway import DEVIATION_MODES
 from safedrive.envs.ranges import check_highway_config
 
@@ -113,6 +113,11 @@ class PPOConfig:
     recompute_advantage: bool = MISSING
     compile: bool = MISSING
 
+    @property
+    def planned_frames(self) -> int:
+        """The frames a run collects: ``total_frames`` rounded up to whole batches."""
+        return -(-self.total_frames // self.frames_per_batch) * self.frames_per_batch
+
     def __post_init__(self) -> None:
         check_table(self, "ppo", PPO_RANGES)
         require(
@@ -157,7 +162,7 @@ class CheckpointConfig:
 @dataclass
 class Config:
     env: EnvConfig = MISSING
-    backend: Any = MISSING  # a GymBackend or an EnvPoolBackend, set by each backend file
+    backend: Any = MISSING  # a backend's dataclass (safedrive.envs.backend), set by its conf/backend file
     variant: VariantConfig = MISSING
     ppo: PPOConfig = MISSING
     model: ModelConfig = MISSING
@@ -175,11 +180,11 @@ class Config:
         check_device(self.device)
         check_table(self, "", {"torch_threads": AT_LEAST_ONE})
         backend: Backend = self.backend
-        require(isinstance(backend, (GymBackend, EnvPoolBackend)), "backend.name", backend, f"one of {list(BACKENDS)}")
+        backends = tuple(registry().values())
+        require(isinstance(backend, backends), "backend.name", backend, f"one of {list(registry())}")
         backend.check_env(self.env.id, self.env.config)
         key, envs = backend.batch
-        planned = -(-self.ppo.total_frames // self.ppo.frames_per_batch) * self.ppo.frames_per_batch
-        top = SEED_LIMIT - planned - envs
+        top = SEED_LIMIT - self.ppo.planned_frames - envs
         require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] (seed + frames + env index fits in int32)")
         require(
             self.ppo.frames_per_batch % envs == 0,
@@ -228,7 +233,7 @@ def check_keys(node: DictConfig, prefix: str = "") -> None:
 def typed(plain: DictConfig) -> DictConfig:
     """A plain config (a saved ``config.yaml``) merged onto the schema, its backend onto that backend's."""
     node = OmegaConf.structured(Config)
-    backend = BACKENDS.get(str(plain.get("backend", {}).get("name")))
+    backend = registry().get(str(plain.get("backend", {}).get("name")))
     if backend is not None:
         node.backend = OmegaConf.structured(backend)
     return OmegaConf.merge(node, plain)
@@ -297,5 +302,5 @@ def register() -> None:
     """Stores the schema: ``safedrive_schema`` for the primary config, ``schema/backend/<name>`` per backend."""
     store = ConfigStore.instance()
     store.store(name="safedrive_schema", node=Config)
-    for name, node in BACKENDS.items():
+    for name, node in registry().items():
         store.store(group="schema/backend", name=name, node=node)

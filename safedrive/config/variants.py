@@ -20,8 +20,8 @@ so the report and the plots need no list of their own.
 
 from __future__ import annotations
 
-import importlib
 import inspect
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from hydra.errors import InstantiationException
-from hydra.utils import instantiate
+from hydra.utils import get_object, instantiate
 from omegaconf import OmegaConf
 
 from safedrive.config.errors import ConfigError
@@ -65,45 +65,33 @@ def _target(node: Mapping[str, Any], key: str) -> Any:
     target = node.get("_target_")
     if not isinstance(target, str):
         raise ConfigError(f"{key}._target_ is missing; a {key} node names what builds it with _target_")
-    found = locate(target)
-    if found is None:
-        raise ConfigError(f"{key}._target_={target!r} is not allowed; {key}._target_ must be importable")
-    return found
+    hydra_utils = logging.getLogger("hydra.utils")
+    level, hydra_utils.level = hydra_utils.level, logging.CRITICAL  # get_object logs each miss; ours is one line
+    try:
+        return get_object(target)
+    except Exception:
+        raise ConfigError(f"{key}._target_={target!r} is not allowed; {key}._target_ must be importable") from None
+    finally:
+        hydra_utils.setLevel(level)
 
 
-def locate(path: str) -> Any:
-    """The object at a dotted ``path`` (``package.module.Class``), or ``None``; silent, unlike Hydra's
-    ``get_object``, which logs a multi-line error before raising."""
-    parts = path.split(".")
-    for split in range(len(parts) - 1, 0, -1):
-        try:
-            found: Any = importlib.import_module(".".join(parts[:split]))
-        except ImportError:
-            continue
-        try:
-            for name in parts[split:]:
-                found = getattr(found, name)
-        except AttributeError:
-            return None
-        return found
-    return None
-
-
-def check_node(node: Mapping[str, Any], key: str) -> None:
-    """A ``_target_`` node: its keys against the target's signature, its values by building it (a nested
-    ``_target_`` node, such as a shield's rule, is checked first, under its own key).
+def check_node(node: Mapping[str, Any], key: str) -> Any:
+    """A ``_target_`` node: its keys against the target's signature, its values by building it; returns what it
+    built. A nested ``_target_`` node, such as a shield's rule, is checked and built first, under its own key, and
+    handed to its parent as built, so that each node is built once.
 
     Transforms and agents take only their hyperparameters when built, so building one is cheap and
     makes no env; the target checks its own arguments (:class:`~transforms._args.ArgumentError`).
     """
     parameters = inspect.signature(_target(node, key)).parameters
     allowed = [name for name, p in parameters.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
+    built = {}
     for name, value in node.items():
         if name != "_target_" and name not in allowed:
             raise ConfigError(f"{key}.{name} is not a known key; allowed: {', '.join(allowed)}")
         if isinstance(value, Mapping) and "_target_" in value:  # a nested node first, under its own key
-            check_node(value, f"{key}.{name}")
-    build(node, key)
+            built[name] = check_node(value, f"{key}.{name}")
+    return build(node, key, **built)
 
 
 def build(node: Mapping[str, Any], key: str, **kwargs: Any) -> Any:

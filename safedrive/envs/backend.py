@@ -1,149 +1,93 @@
-"""The simulator backends, one factory each: the ``backend`` config group is one of these dataclasses.
+"""The simulator backend protocol, and the registry of the backends that implement it.
 
-Hydra composes ``conf/backend/<name>.yaml`` onto its dataclass (the schema), ``OmegaConf.to_object``
-builds it (checking its ranges), and the rest of safedrive asks the object, never the backend's name:
+A backend is one module in :mod:`safedrive.envs.backends` that names its class ``BACKEND``, and one YAML file,
+``conf/backend/<name>.yaml``, whose defaults put that class under it as its schema (``/schema/backend/<name>``).
+The class is a dataclass of the backend's keys; building it (``OmegaConf.to_object``) checks their ranges. The rest
+of safedrive asks the object, never the backend's name.
 
-- :class:`GymBackend`: highway-env itself through TorchRL's ``GymEnv``, ``num_workers`` env processes;
-- :class:`EnvPoolBackend`: EnvPool's C++ highway, ``num_envs`` envs in the training process.
+>>> sorted(registry())
+['envpool', 'gym']
+>>> backend_class("gym").evaluation(8).batch
+('num_workers', 1)
 """
 
 from __future__ import annotations
 
-import dataclasses
 import importlib
+import pkgutil
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import Any, ClassVar, Protocol
 
-from omegaconf import MISSING
-
-from safedrive.config.rules import AT_LEAST_ONE, check_table, require
-from safedrive.envs.envpool import envpool_kwargs
+from safedrive.config.errors import ConfigError
+from safedrive.envs import backends
 
 
-@dataclass
-class GymBackend:
-    """The reference: highway-env through TorchRL's ``GymEnv``; ``num_workers`` processes in lockstep."""
+class Backend(Protocol):
+    """What the trainer, the schema, the evaluation and the fidelity check ask of a backend."""
 
-    name: str = MISSING
-    num_workers: int = MISSING
-
-    def __post_init__(self) -> None:
-        check_table(self, "backend", {"num_workers": AT_LEAST_ONE})
+    name: str
+    # Keys that change how fast a run goes, never what it learns: a resume may change them, and the report pools
+    # runs that differ in them.
+    resource_keys: ClassVar[tuple[str, ...]]
 
     @property
     def batch(self) -> tuple[str, int]:
         """The key and the number of envs that a batch is spread over (frames per batch must divide by it)."""
-        return "num_workers", self.num_workers
+        ...
 
     @property
     def env_threads(self) -> int:
-        return 1
-
-    def capped(self, cpus: int) -> GymBackend:
-        return self
-
-    def check_env(self, env_id: str, config: Mapping[str, Any]) -> None:
-        """A highway-env scenario that exists, and ``env.config`` keys that it reads (it ignores unknown ones)."""
-        scenarios = _highway_scenarios()
-        require(env_id in scenarios, "env.id", env_id, f"a highway-env scenario: {', '.join(scenarios)}")
-        known = _scenario_keys(env_id)
-        for key in config:
-            require(key in known, f"env.config.{key}", config[key], f"a key of {env_id}'s config: {', '.join(known)}")
-
-    def make_base(self, env_cfg: Mapping[str, Any], render_mode: str | None = None) -> tuple[Any, list[Any]]:
-        """One highway-env env with the safety-signal reader, and the transforms it needs first."""
-        import highway_env  # noqa: F401  (registers the scenarios, also inside spawned workers)
-        from torchrl.envs import FlattenObservation, GymEnv
-
-        from safedrive.envs.gym import HighwaySafetyReader
-
-        base = GymEnv(
-            env_cfg["id"], config=env_cfg["config"], categorical_action_encoding=True, render_mode=render_mode
-        )
-        base.set_info_dict_reader(HighwaySafetyReader(base._env, env_cfg["deviation"], env_cfg["max_lateral_offset"]))
-        return base, [FlattenObservation(-2, -1, in_keys=["observation"])]
-
-    def collector(self, env_fn: Callable[[], Any], policy: Any, **common: Any) -> Any:
-        """The env in this process (one worker), or ``num_workers`` env processes stepped in lockstep."""
-        from torchrl.collectors import Collector, MultiSyncCollector
-
-        if self.num_workers == 1:
-            return Collector(env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, **common)
-        return MultiSyncCollector([env_fn] * self.num_workers, policy, cat_results="stack", **common)
-
-
-@dataclass
-class EnvPoolBackend:
-    """EnvPool's C++ port of highway-env: ``num_envs`` envs in this process, stepped by ``num_threads`` threads."""
-
-    name: str = MISSING
-    num_envs: int = MISSING
-    num_threads: int = MISSING
-
-    def __post_init__(self) -> None:
-        check_table(self, "backend", {"num_envs": AT_LEAST_ONE, "num_threads": AT_LEAST_ONE})
+        """The threads that step the envs in the training process."""
+        ...
 
     @property
-    def batch(self) -> tuple[str, int]:
-        return "num_envs", self.num_envs
+    def episode_workers(self) -> int:
+        """The processes that step a one-env backend's episodes side by side (:mod:`safedrive.fidelity`)."""
+        ...
 
-    @property
-    def env_threads(self) -> int:
-        return self.num_threads
+    @classmethod
+    def evaluation(cls, envs: int) -> Backend:
+        """The backend that evaluates a policy, with up to ``envs`` envs side by side."""
+        ...
 
-    def capped(self, cpus: int) -> EnvPoolBackend:
-        """This backend with its threads capped at the job's CPUs (EnvPool's results do not depend on them)."""
-        return dataclasses.replace(self, num_threads=min(self.num_threads, cpus))
+    def capped(self, cpus: int) -> Backend:
+        """This backend within a job's ``cpus``, with the same results."""
+        ...
 
     def check_env(self, env_id: str, config: Mapping[str, Any]) -> None:
-        envpool_kwargs(env_id, config)
+        """Raises :class:`~safedrive.config.errors.ConfigError` on a scenario or an ``env.config`` key that this
+        backend cannot run (before any env is built)."""
+        ...
 
     def make_base(self, env_cfg: Mapping[str, Any], render_mode: str | None = None) -> tuple[Any, list[Any]]:
-        if render_mode is not None:
-            raise ValueError("the envpool backend does not render; use the gym backend for videos")
-        from safedrive.envs.envpool_env import EnvPoolHighwayEnv
-
-        base = EnvPoolHighwayEnv(
-            env_cfg["id"],
-            env_cfg["config"],
-            num_envs=self.num_envs,
-            num_threads=self.num_threads,
-            deviation=env_cfg["deviation"],
-            max_lateral_offset=env_cfg["max_lateral_offset"],
-        )
-        return base, []
+        """The TorchRL env with the safety signals, and the transforms it needs before the common ones."""
+        ...
 
     def collector(self, env_fn: Callable[[], Any], policy: Any, **common: Any) -> Any:
-        from torchrl.collectors import Collector
-
-        # No trajectory ids: nothing reads them, and updating them costs about 7 ms per batch of 1,024 frames.
-        return Collector(
-            env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, track_traj_ids=False, **common
-        )
-
-
-Backend = GymBackend | EnvPoolBackend
-BACKENDS: dict[str, type[GymBackend] | type[EnvPoolBackend]] = {"gym": GymBackend, "envpool": EnvPoolBackend}
-
-
-def backend_from(config: Mapping[str, Any]) -> Backend:
-    """The backend object of a plain ``backend`` mapping (a saved run's config)."""
-    return BACKENDS[config["name"]](**config)
+        """The TorchRL collector of this backend's envs; ``common`` are the collector's keywords."""
+        ...
 
 
 @cache
-def _highway_scenarios() -> list[str]:
-    import gymnasium
-    import highway_env  # noqa: F401  (registers the scenarios)
+def registry() -> dict[str, type[Backend]]:
+    """Every backend of :mod:`safedrive.envs.backends` (its public modules), by name."""
+    found: dict[str, type[Backend]] = {}
+    for module in pkgutil.iter_modules(backends.__path__):
+        if not module.name.startswith("_"):
+            cls = importlib.import_module(f"{backends.__name__}.{module.name}").BACKEND
+            found[module.name] = cls
+    return dict(sorted(found.items()))
 
-    return sorted(k for k, spec in gymnasium.registry.items() if str(spec.entry_point).startswith("highway_env"))
+
+def backend_class(name: str) -> type[Backend]:
+    """The backend called ``name``; one line naming the known ones otherwise."""
+    known = registry()
+    if name not in known:
+        raise ConfigError(f"backend.name={name!r} is not allowed; backend.name must be one of {list(known)}")
+    return known[name]
 
 
-@cache
-def _scenario_keys(env_id: str) -> list[str]:
-    import gymnasium
-
-    module, name = str(gymnasium.spec(env_id).entry_point).split(":")
-    return sorted(getattr(importlib.import_module(module), name).default_config())
+def resource_keys() -> tuple[str, ...]:
+    """Every backend's :attr:`Backend.resource_keys`, as config keys (``backend.num_threads``)."""
+    return tuple(sorted({f"backend.{key}" for cls in registry().values() for key in cls.resource_keys}))

@@ -1,8 +1,37 @@
-"""The safety signals every backend yields: ``collision`` and ``deviation`` (boolean, per step), ``speed``
-(m/s) and ``lateral_offset`` (m from the centre of the ego's lane).
+"""highway-env facts that safedrive reads in many places, in one module with no torch, so that checking a config
+and reading results import nothing heavy.
 
-What counts as a deviation is ``env.deviation``: ``road``, the ego leaves the road; ``lateral``, the ego
-is more than ``env.max_lateral_offset`` metres from its lane's centre line.
+The safety signals every backend yields are ``collision`` and ``deviation`` (boolean, per step), ``speed``
+(m/s) and ``lateral_offset`` (m from the centre of the ego's lane). What counts as a deviation is
+``env.deviation``: ``road``, the ego leaves the road; ``lateral``, the ego is more than
+``env.max_lateral_offset`` metres from its lane's centre line.
+
+>>> ACTION_NAMES[META_ACTIONS["slower"]]
+'SLOWER'
+>>> feature_half_ranges(3)
+(1.0, 200.0, 12.0, 80.0, 80.0, 1.0, 1.0)
 """
 
 DEVIATION_MODES = ("road", "lateral")
+
+# The Kinematics features safedrive observes, per vehicle, on every backend.
+FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
+# highway_env.envs.common.action.DiscreteMetaAction.ACTIONS_ALL, in index order
+ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+N_ACTIONS = len(ACTION_NAMES)
+# The command-line names of the meta-actions (``evaluate --constant slower``): lower case, no ``LANE_``.
+META_ACTIONS = {name.lower().removeprefix("lane_"): index for index, name in enumerate(ACTION_NAMES)}
+
+MAX_SPEED = 40.0  # highway_env Vehicle.MAX_SPEED, m/s
+LANE_WIDTH = 4.0  # highway_env AbstractLane.DEFAULT_WIDTH, m
+VEHICLE_LENGTH = 5.0  # highway_env Vehicle.LENGTH, m
+VEHICLE_WIDTH = 2.0  # highway_env Vehicle.WIDTH, m
+
+
+def feature_half_ranges(lanes_count: int) -> tuple[float, ...]:
+    """The half-ranges by which highway-env's ``KinematicObservation`` normalises each feature onto [-1, 1]
+    (``normalize=True``, no ``features_range``): presence and heading are not scaled, ``x`` spans
+    ``+-5 MAX_SPEED``, ``y`` the road's width ``+-LANE_WIDTH * lanes_count``, the velocities ``+-2 MAX_SPEED``."""
+    if lanes_count < 1:
+        raise ValueError(f"lanes_count={lanes_count!r} is not allowed; lanes_count must be >= 1")
+    return (1.0, 5 * MAX_SPEED, LANE_WIDTH * lanes_count, 2 * MAX_SPEED, 2 * MAX_SPEED, 1.0, 1.0)

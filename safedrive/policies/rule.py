@@ -18,8 +18,9 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from safedrive.analysis.attribution import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH, denormalize
-from transforms._args import check_number
+from safedrive.analysis.attribution import denormalize
+from safedrive.envs.highway import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH
+from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, check
 
 __all__ = ["RulePolicy", "TTCShield", "rule_actor"]
 
@@ -54,9 +55,9 @@ class RulePolicy(nn.Module):
 
     def __init__(self, lanes_count: int, ttc: float = 8.0, front_gap: float = 5.0, rear_gap: float = 3.0) -> None:
         super().__init__()
-        check_number("lanes_count", lanes_count, "an integer >= 1", low=1, integer=True)
+        check("lanes_count", lanes_count, AT_LEAST_ONE)
         for name, value in (("ttc", ttc), ("front_gap", front_gap), ("rear_gap", rear_gap)):
-            check_number(name, value, "a finite number >= 0", low=0.0)
+            check(name, value, NON_NEGATIVE)
         self.lanes_count = int(lanes_count)
         self.ttc = float(ttc)
         self.front_gap = float(front_gap)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from safedrive.config.errors import ConfigError
+from safedrive.config.saved import upgrade
 
 CHECKPOINT = "checkpoint.pt"
 FORMAT = 2  # the layout of a checkpoint; load_checkpoint reads this one only
@@ -107,6 +108,7 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     absent = [key for key in CONFIG_KEYS if key not in state["config"]]
     if absent:
         raise ConfigError(f"{path} comes from an incompatible config: it lacks {', '.join(absent)}")
+    state["config"] = upgrade(state["config"])  # an older layout's _target_ paths, as today's
     return state
 
 

@@ -11,8 +11,7 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from safedrive.training.csv_rows import whole_rows
-from safedrive.training.loggers import wandb_steps
+from safedrive.training.logs import csv_steps, truncate_csv, wandb_steps
 
 Row = tuple[int, dict[str, float]]
 
@@ -43,33 +42,19 @@ class Recorder:
         self.rows: list[Row] = list(history)
         self.new: list[dict[str, float]] = []
         self.pending: list[Row] = []
-        self.saved = frames
+        self.saved = self.frames = frames
 
     def record(self, frames: int, metrics: dict[str, float]) -> None:
         """Adds one iteration's row; checkpoints and logs when the cadence (or the end of the run) is reached."""
         self.new.append(metrics)
         self.pending.append((frames, metrics))
+        self.frames = frames
         if frames - self.saved >= self.every_frames or frames >= self.planned:
             self.rows += self.pending
             self.save(frames, self.rows, frames >= self.planned)
             for step, row in self.pending:  # only once the checkpoint covers them
                 self.logger.log_scalars(row, step=step)
             self.pending, self.saved = [], frames
-
-
-def truncate_csv(csv_dir: Path, after: int) -> None:
-    """Keeps, in every CSV file under ``csv_dir``, the whole rows up to step ``after``."""
-    for path in csv_dir.rglob("*.csv"):
-        rows = [line for step, line in whole_rows(path) if step <= after]
-        tmp = path.with_name(f".{path.name}.tmp")
-        tmp.write_text("".join(rows))
-        tmp.replace(path)
-
-
-def csv_steps(csv_dir: Path) -> list[int]:
-    """The steps of the ``frames`` CSV file: it is written last in each row, so its rows are whole ones."""
-    path = csv_dir / "frames.csv"
-    return [step for step, _ in whole_rows(path)] if path.is_file() else []
 
 
 def repair_logs(run_dir: Path, history: Sequence[tuple[int, Mapping[str, float]]], logger: Any) -> int:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import random
+import signal
 import time
 from collections.abc import Callable
 from functools import partial
@@ -21,12 +22,12 @@ from torchrl.envs import EnvBase
 from tqdm import tqdm
 
 from safedrive.agents.guards import collected
-from safedrive.config.errors import NonFiniteError
+from safedrive.config.errors import NonFiniteError, Stopped, Terminated
 from safedrive.config.resume import load_resume_state
 from safedrive.config.schema import Config, check_config
 from safedrive.config.variants import build_agent, build_transforms
 from safedrive.envs.factory import make_env
-from safedrive.training.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
+from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint, set_rng_state
 from safedrive.training.loggers import make_logger
 from safedrive.training.metrics import batch_metrics
 from safedrive.training.recorder import Recorder, logs_missing, repair_logs
@@ -53,7 +54,7 @@ def make_collector(env_fn: Callable[[], EnvBase], policy: Any, run: Config, devi
         env_fn,
         policy,
         frames_per_batch=run.ppo.frames_per_batch,
-        total_frames=run.ppo.total_frames - frames,
+        total_frames=run.ppo.planned_frames - frames,  # whole batches: TorchRL would round up, with a warning
         policy_device=device,
         storing_device=device,
         env_device="cpu",
@@ -65,15 +66,16 @@ def make_collector(env_fn: Callable[[], EnvBase], policy: Any, run: Config, devi
     return collector
 
 
-def repair_complete(run_dir: Path, history: list, config: dict) -> int:
+def repair_complete(run_dir: Path, state: dict[str, Any], config: dict) -> None:
     """A complete run's logs, made whole from its checkpoint's rows if a kill or a user cut them."""
-    if not logs_missing(run_dir, history, config["logger"]):
-        return 0
-    logger = make_logger(config["logger"], run_dir, f"{config['variant']['name']}_seed{config['seed']}", config)
-    try:
-        return repair_logs(run_dir, history, logger)
-    finally:
-        logger.close()
+    history = state["history"]
+    if logs_missing(run_dir, history, config["logger"]):
+        logger = make_logger(config["logger"], run_dir, f"{config['variant']['name']}_seed{config['seed']}", config)
+        try:
+            log.info("re-logged %d rows that the loggers lacked", repair_logs(run_dir, history, logger))
+        finally:
+            logger.close()
+    log.info("%s is already complete (%d frames)", run_dir, state["frames"])
 
 
 def job_config(cfg: DictConfig, cpus: int) -> tuple[Config, dict[str, Any]]:
@@ -92,10 +94,11 @@ def env_shapes(env_fn: Callable[[], EnvBase]) -> tuple[int, int]:
     return shapes
 
 
-def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, frames: int) -> int:
+def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, frames: int, run_dir: Path) -> int:
     """Collect, update, record: the loop over the collector's batches; returns the frames collected.
 
-    A NaN or inf stops it with the frames collected when it showed (the batch in flight included).
+    A NaN or inf stops it with the frames collected when it showed (the batch in flight included), and the
+    checkpoint kept; Ctrl-C or SIGTERM stops it as :class:`~safedrive.config.errors.Stopped`.
     """
     start, start_frames = time.perf_counter(), frames
     try:
@@ -109,8 +112,22 @@ def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, fram
             progress.update(data.numel())
             progress.set_postfix(env_return=metrics.get("train/env_return", float("nan")), refresh=False)
     except NonFiniteError as error:
-        raise NonFiniteError(f"{error} at {frames} frames") from None
+        kept = "no checkpoint was written"
+        if recorder.saved:
+            kept = f"the last good checkpoint ({recorder.saved} frames) is kept"
+        raise NonFiniteError(f"{error} at {frames} frames; stopped, {kept} in {run_dir}") from None
+    except (KeyboardInterrupt, Terminated) as stop:
+        raise Stopped(getattr(stop, "signum", signal.SIGINT), recorder.frames, recorder.saved, run_dir) from None
     return frames
+
+
+def closing_line(run_dir: Path) -> str:
+    """What a finished job says last: where the run is, its final env return, and how to evaluate it."""
+    state = load_checkpoint(run_dir / CHECKPOINT)
+    last = state["history"][-1][1] if state["history"] else {}
+    env_return = last.get("train/env_return", float("nan"))
+    said = f"env return {env_return:.1f} (last batch)" if env_return == env_return else "no episode ended last batch"
+    return f"{run_dir}: {state['frames']} frames, {said}; evaluate: python -m safedrive.evaluate {run_dir}"
 
 
 def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[str, float]]:
@@ -118,10 +135,7 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     run, config = job_config(cfg, cpus or cpu_budget(None))
     state = load_resume_state(run_dir, config)
     if state is not None and state["complete"]:
-        repaired = repair_complete(run_dir, state["history"], config)
-        if repaired:
-            log.info("re-logged %d rows that the loggers lacked", repaired)
-        log.info("%s is already complete (%d frames)", run_dir, state["frames"])
+        repair_complete(run_dir, state, config)
         return []
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(config, run_dir / "config.yaml")
@@ -153,7 +167,10 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     logger = make_logger(config["logger"], run_dir, run_name, config)
     if history:
         log.info("re-logged %d rows that the loggers lacked", repair_logs(run_dir, history, logger))
-    planned = -(-run.ppo.total_frames // run.ppo.frames_per_batch) * run.ppo.frames_per_batch  # whole batches
+    planned, per_batch = run.ppo.planned_frames, run.ppo.frames_per_batch
+    log.info(
+        "collecting %d frames: ppo.total_frames=%d in whole batches of %d", planned, run.ppo.total_frames, per_batch
+    )
 
     def save(at: int, rows: list, complete: bool) -> None:
         save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=complete)
@@ -161,12 +178,7 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames)
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
     try:
-        batches(collector, agent, recorder, progress, frames)
-    except NonFiniteError as error:
-        kept = "no checkpoint was written"
-        if recorder.saved:
-            kept = f"the last good checkpoint ({recorder.saved} frames) is kept"
-        raise NonFiniteError(f"{error}; stopped, {kept} in {run_dir}") from None
+        batches(collector, agent, recorder, progress, frames, run_dir)
     finally:
         progress.close()
         collector.shutdown()

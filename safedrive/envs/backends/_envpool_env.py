@@ -21,7 +21,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from safedrive.envs.envpool import FEATURES, LANE_WIDTH, N_ACTIONS, envpool_kwargs
+from safedrive.envs.backends._envpool_config import envpool_kwargs
+from safedrive.envs.highway import FEATURES, LANE_WIDTH, N_ACTIONS
 
 
 def add_headings(obs5: torch.Tensor) -> torch.Tensor:

@@ -1,4 +1,4 @@
-"""What EnvPool's highway takes: a highway-env ``config`` mapped onto EnvPool's keywords.
+"""What EnvPool's highway takes: a highway-env ``config`` mapped onto EnvPool's keywords, and checked.
 
 Kept apart from the env itself so that checking a config imports neither EnvPool nor TorchRL.
 """
@@ -9,11 +9,9 @@ from collections.abc import Mapping
 from typing import Any
 
 from safedrive.config.errors import ConfigError
+from safedrive.envs.highway import FEATURES
 
 SCENARIOS = {"highway-v0": "highway-v0", "highway-fast-v0": "highway-fast-v0"}
-LANE_WIDTH = 4.0
-FEATURES = ["presence", "x", "y", "vx", "vy", "cos_h", "sin_h"]
-N_ACTIONS = 5
 
 # highway-env config key -> EnvPool keyword (same meaning, same units)
 SAME_KEYS = {
@@ -64,7 +62,7 @@ def envpool_kwargs(scenario: str, config: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def _check_observation(observation: Mapping[str, Any]) -> None:
-    allowed = {"type": "Kinematics", "features": FEATURES}
+    allowed = {"type": "Kinematics", "features": list(FEATURES)}
     for key, value in observation.items():
         if key == "vehicles_count":
             continue

@@ -1,0 +1,59 @@
+"""A run's saved config (``config.yaml``, and the copy in its checkpoint), read back as today's safedrive reads it.
+
+Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
+old module paths. :func:`upgrade` maps those ``_target_`` paths to today's, so that old runs still evaluate,
+resume and report; every reader of a saved config goes through it.
+
+>>> upgrade({"variant": {"agent": {"_target_": "safedrive.lagrangian.LagrangianAgent", "cost_limit": 0.1}}})
+{'variant': {'agent': {'_target_': 'safedrive.agents.lagrangian.LagrangianAgent', 'cost_limit': 0.1}}}
+>>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
+{'ppo.lr': 0.001, 'ppo.gamma': 0.98, 'seed': 1}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+# Module paths of the flat layout -> today's, for the classes that configs name with ``_target_``.
+MOVED = {
+    "safedrive.agent.": "safedrive.agents.ppo.",
+    "safedrive.lagrangian.": "safedrive.agents.lagrangian.",
+    "safedrive.rule.": "safedrive.policies.rule.",
+}
+
+
+def upgrade(node: Any) -> Any:
+    """A plain config (nested dicts and lists) with every moved ``_target_`` path replaced by today's."""
+    if isinstance(node, Mapping):
+        return {key: _moved(value) if key == "_target_" else upgrade(value) for key, value in node.items()}
+    if isinstance(node, list):
+        return [upgrade(item) for item in node]
+    return node
+
+
+def _moved(target: Any) -> Any:
+    for old, new in MOVED.items():
+        if isinstance(target, str) and target.startswith(old):
+            return new + target[len(old) :]
+    return target
+
+
+def load_saved(path: Path) -> DictConfig:
+    """A saved ``config.yaml`` (a file, or the run directory that holds it), upgraded."""
+    path = path / "config.yaml" if path.is_dir() else path
+    return OmegaConf.create(upgrade(OmegaConf.to_container(OmegaConf.load(path))))
+
+
+def flat(node: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested config as ``{"dotted.key": value}``."""
+    out: dict[str, Any] = {}
+    for key, value in node.items():
+        if isinstance(value, Mapping):
+            out |= flat(value, f"{prefix}{key}.")
+        else:
+            out[f"{prefix}{key}"] = value
+    return out

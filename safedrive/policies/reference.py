@@ -1,0 +1,79 @@
+"""Reference policies: a constant meta-action, uniform random meta-actions, and a trained checkpoint's actor.
+
+Each is a callable on a tensordict that sets ``action``, a meta-action index
+(:data:`safedrive.envs.highway.ACTION_NAMES`), as TorchRL's collectors and
+:func:`safedrive.analysis.episodes.run_episodes` call a policy. The hand-written rule and the shield's rule are in
+:mod:`safedrive.policies.rule`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from torchrl.modules import ProbabilisticActor
+
+from safedrive.agents.models import make_actor
+from safedrive.config.errors import ConfigError
+from safedrive.envs.highway import N_ACTIONS
+from safedrive.training.checkpoint import load_checkpoint
+
+
+class ConstantPolicy:
+    """Always the same meta-action."""
+
+    def __init__(self, action: int) -> None:
+        self.action = action
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        return td.set("action", torch.full(td.batch_size, self.action, dtype=torch.int64))
+
+
+class RandomPolicy:
+    """Uniform meta-actions from its own seeded generator."""
+
+    def __init__(self, seed: int, n_actions: int = N_ACTIONS) -> None:
+        self.generator = torch.Generator().manual_seed(seed)
+        self.n_actions = n_actions
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        return td.set("action", torch.randint(self.n_actions, td.batch_size, generator=self.generator))
+
+
+class TrainedPolicy:
+    """A trained actor, deterministic (its most likely meta-action); picklable, for worker processes."""
+
+    def __init__(self, actor: torch.nn.Module) -> None:
+        self.actor = actor
+
+    def __call__(self, td: TensorDictBase) -> TensorDictBase:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return self.actor(td)
+
+
+def load_policy(checkpoint: Path) -> TrainedPolicy:
+    state = load_checkpoint(checkpoint)
+    return TrainedPolicy(load_actor(state, *policy_shape(state)))
+
+
+def load_actor(state: dict[str, Any], obs_dim: int, n_actions: int) -> ProbabilisticActor:
+    """The checkpoint's policy, rebuilt from its model config for an env of ``obs_dim`` / ``n_actions``."""
+    model = state["config"]["model"]
+    actor = make_actor(obs_dim, n_actions, model["hidden_sizes"], model["activation"], model.get("obs_norm", False))
+    try:
+        actor.load_state_dict(state["policy"])
+    except RuntimeError as error:
+        first = str(error).strip().splitlines()[-1].strip()
+        raise ConfigError(
+            f"the checkpoint's policy does not fit its config (observation {obs_dim}, {n_actions} actions): {first}"
+        ) from None
+    return actor.eval()
+
+
+def policy_shape(state: dict[str, Any]) -> tuple[int, int]:
+    """(observation size, number of actions) of a checkpoint's policy, read from its first and last layers."""
+    weights = [value for key, value in state["policy"].items() if key.endswith("weight")]
+    return weights[0].shape[1], weights[-1].shape[0]
