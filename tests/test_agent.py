@@ -34,6 +34,7 @@ def agent_and_batch(variant: str, compile_loss: bool, batch: bool = False) -> tu
     return agent, data
 
 
+@pytest.mark.slow
 def test_the_compiled_loss_updates_the_weights_as_the_eager_one():
     """One compile (about 20 s cold on 2 cores), so the baseline agent only: the lagrangian one shares its loss.
 

@@ -14,6 +14,8 @@ import safedrive.training.trainer
 from safedrive.config.cli import check_command_line
 from safedrive.config.errors import ConfigError
 from safedrive.config.schema import check_config
+from safedrive.config.variants import registry
+from safedrive.envs.backend import registry as backend_registry
 
 RB, ST = "variant.transforms.reward_blend", "variant.transforms.safety_terminate"
 BAD_VALUES = [
@@ -54,8 +56,8 @@ def test_each_rule_rejects_its_bad_value(overrides, key, allowed):
     assert "\n" not in message and key in message and allowed in message
 
 
-@pytest.mark.parametrize("backend", ["gym", "envpool"])
-@pytest.mark.parametrize("variant", ["baseline", "soft", "hard", "lagrangian", "shield", "lagrangian_shield"])
+@pytest.mark.parametrize("backend", list(backend_registry()))
+@pytest.mark.parametrize("variant", list(registry()))
 def test_the_shipped_configs_are_valid(variant, backend):
     check_config(compose_cfg(f"variant={variant}", f"backend={backend}"))
 
@@ -65,8 +67,7 @@ def test_the_shipped_configs_are_valid(variant, backend):
     [
         (
             ["variant=sfot"],
-            "variant='sfot' is not a known variant; allowed: baseline, hard, lagrangian, lagrangian_shield, shield, "
-            "soft",
+            f"variant='sfot' is not a known variant; allowed: {', '.join(sorted(registry()))}",
         ),
         (["-m", "variant=soft,hadr"], "variant='hadr' is not a known variant"),
         (["logger=tensorboard"], "logger='tensorboard' is not a known logger"),
@@ -92,6 +93,7 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "args, message",
     [
@@ -169,6 +171,7 @@ def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_p
     assert check_command_line([f"resume={tmp_path}", "progress=false"]) == 1
 
 
+@pytest.mark.slow
 def test_compile_needs_a_cxx_compiler_and_says_so(monkeypatch):
     assert check_command_line(["ppo.compile=true"])  # this machine has one
     monkeypatch.setattr(shutil, "which", lambda name: None)

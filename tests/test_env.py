@@ -13,9 +13,10 @@ from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv, SerialEnv
 from torchrl.envs.utils import check_env_specs
 
+from safedrive.config.variants import registry
 from safedrive.envs.backends._gym_signals import HighwaySafetyReader
 
-VARIANTS = ["baseline", "soft", "hard"]
+VARIANTS = list(registry())  # every variant of conf/variant/
 
 
 def env_fn(*overrides: str):

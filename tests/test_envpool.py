@@ -8,6 +8,7 @@ from conftest import FAST, TINY_PPO, compose_cfg, env_of, plain
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
+from safedrive.config.variants import registry
 from safedrive.envs.backends._envpool_env import EnvPoolHighwayEnv, add_headings, lane_position
 from safedrive.training.trainer import train
 
@@ -19,7 +20,7 @@ def envpool_env(*overrides: str):
     return env_of(cfg)
 
 
-@pytest.mark.parametrize("variant", ["baseline", "soft", "hard"])
+@pytest.mark.parametrize("variant", list(registry()))
 def test_envpool_env_passes_check_env_specs(variant):
     env = envpool_env(f"variant={variant}")
     assert env.batch_size == (4,)

@@ -17,6 +17,7 @@ from safedrive.policies.reference import load_actor, policy_shape
 from safedrive.training.checkpoint import load_checkpoint
 
 
+@pytest.mark.slow
 def test_every_run_gets_an_eval_json_with_ci_bounds_around_the_mean(evaluated_sweep, capsys):
     sweep, results = evaluated_sweep
     runs = sorted(p for p in sweep.iterdir() if (p / "checkpoint.pt").is_file())
@@ -51,6 +52,7 @@ def test_summary_by_hand():
     assert metrics["collisions_per_100km"][0] == pytest.approx(160.0)  # one collision in 625 m
 
 
+@pytest.mark.slow
 def test_the_evaluation_seed_decides_the_episodes(evaluated_sweep, tmp_path):
     sweep, results = evaluated_sweep
     run = shutil.copytree(sweep / "0_baseline_seed1", tmp_path / "run")  # the shared sweep keeps its eval.json
@@ -62,6 +64,7 @@ def test_the_evaluation_seed_decides_the_episodes(evaluated_sweep, tmp_path):
     assert stochastic["policy"] == "stochastic" and (run / "eval_stochastic.json").is_file()
 
 
+@pytest.mark.slow
 def test_a_video_decodes_to_moving_non_uniform_frames(evaluated_sweep, tmp_path):
     sweep, _ = evaluated_sweep
     state = load_checkpoint(sweep / "2_soft_seed1" / "checkpoint.pt")
@@ -77,6 +80,7 @@ def test_a_video_decodes_to_moving_non_uniform_frames(evaluated_sweep, tmp_path)
     assert np.abs(frames[-1].astype(int) - frames[0].astype(int)).mean() > 0.5  # the scene moves
 
 
+@pytest.mark.slow
 def test_videos_are_logged_to_the_runs_offline_wandb_run(evaluated_sweep, monkeypatch, tmp_path):
     sweep, _ = evaluated_sweep
     run = tmp_path / "4_hard_seed1"
@@ -103,6 +107,7 @@ def _fast_env(make_env):
     return fast
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", ["empty", "not_a_dir", "no_config_keys", "wrong_shape", "not_safedrive"])
 def test_bad_input_is_one_line_naming_what_is_missing_and_where(case, evaluated_sweep, tmp_path, capsys):
     sweep, _ = evaluated_sweep

@@ -225,6 +225,7 @@ def test_the_report_keeps_the_recorders_rule_for_whole_rows(tmp_path):
     assert read_scalars(tmp_path) == {"m": {step: float(line.split(",")[1]) for step, line in whole_rows(path)}}
 
 
+@pytest.mark.slow
 def test_the_report_imports_neither_torchrl_nor_envpool():
     result = subprocess.run(
         [sys.executable, "-X", "importtime", "-c", "import safedrive.report"], capture_output=True, text=True

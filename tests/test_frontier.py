@@ -29,6 +29,7 @@ def test_the_rule_reference_is_evaluated_like_a_run(rule_eval):
     assert saved["crashes"] == sum(1 for c in saved["per_episode"]["collisions"] if c > 0)
 
 
+@pytest.mark.slow
 def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     sweep, _ = evaluated_sweep
     text = build([sweep], tmp_path, "eval.json", rule_eval[0])

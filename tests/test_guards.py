@@ -18,6 +18,7 @@ from safedrive.training.checkpoint import load_checkpoint
 TINY = [*TINY_ENVPOOL, "ppo.total_frames=256"]  # four batches
 
 
+@pytest.mark.slow
 def test_an_exploding_learning_rate_stops_the_run_with_exit_3(tmp_path):
     run = tmp_path / "run"
     command = [sys.executable, "-m", "safedrive.train", *TINY, "ppo.lr=1e30", "logger=csv", f"hydra.run.dir={run}"]

@@ -42,11 +42,13 @@ def assert_two_runs(out: Path, budget: int) -> None:
         assert f"threads: torch 1, env {threads} (a budget of {budget} CPUs per job)" in (run / "train.log").read_text()
 
 
+@pytest.mark.slow
 def test_joblib_runs_the_jobs_in_parallel_processes(tmp_path):
     out = sweep(tmp_path, "hydra/launcher=joblib", "hydra.launcher.n_jobs=2")
     assert_two_runs(out, budget=max(1, CPUS // 2))
 
 
+@pytest.mark.slow
 def test_submitit_local_runs_the_same_code_path(tmp_path):
     out = sweep(
         tmp_path, "hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1", "hydra.launcher.timeout_min=10"
@@ -55,6 +57,7 @@ def test_submitit_local_runs_the_same_code_path(tmp_path):
     assert any((out / ".submitit").rglob("*_result.pkl"))  # submitit's own record of each finished job
 
 
+@pytest.mark.slow
 def test_the_slurm_launcher_submits_an_array_with_its_settings(tmp_path):
     """Slurm cannot run here: ``tests/fake_slurm`` stands in for sbatch, srun, sacct and scancel, and runs each
     array task at once on this machine. Everything above them is real: Hydra's submitit launcher, submitit's
@@ -69,6 +72,7 @@ def test_the_slurm_launcher_submits_an_array_with_its_settings(tmp_path):
     assert {"--partition=test", "--cpus-per-task=2", "--time=30", "--mem=8GB", "--array=0-1%2"} <= flags
 
 
+@pytest.mark.slow
 def test_the_slurm_settings_compose(tmp_path):
     command = [sys.executable, "-m", "safedrive.train", "hydra/launcher=slurm", "hydra.launcher.account=lab"]
     result = subprocess.run([*command, "--cfg", "hydra"], cwd=tmp_path, capture_output=True, text=True, timeout=120)

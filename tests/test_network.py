@@ -8,6 +8,7 @@ import shutil
 import subprocess
 import sys
 
+import pytest
 from conftest import TINY_ENVPOOL
 
 RUN = TINY_ENVPOOL  # with the default loggers: CSV and offline wandb
@@ -28,6 +29,7 @@ sys.addaudithook(_record)
 """
 
 
+@pytest.mark.slow
 def test_the_default_run_connects_to_no_network_address(tmp_path):
     """Traced with strace where it exists (every process, wandb's Go service too), else with a Python audit
     hook in every Python process of the run."""

@@ -22,6 +22,7 @@ FIGURES = {
 }
 
 
+@pytest.mark.slow
 def test_report_writes_decodable_figures_and_the_final_table(evaluated_sweep, tmp_path, capsys):
     sweep, _ = evaluated_sweep
     main([str(sweep), "--out", str(tmp_path / "report"), "--smooth", "1", "--eval-file", "eval.json"])
@@ -91,6 +92,7 @@ def test_final_table_and_tests_by_hand():
     assert same[0]["p"] == 1.0  # identical values on both sides
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line(evaluated_sweep, tmp_path, capsys):
     sweep, _ = evaluated_sweep
     (tmp_path / "empty").mkdir()

@@ -72,6 +72,7 @@ def steps_of(path: Path) -> list[int]:
         return [int(row[0]) for row in csv.reader(handle)]
 
 
+@pytest.mark.slow
 def test_a_killed_run_resumes_to_the_same_total_with_whole_logs(killed):
     run, _, kept = killed
     result = subprocess.run(train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True)
@@ -99,6 +100,7 @@ def resume_in_process(run: Path) -> dict:
     return load_checkpoint(run / "checkpoint.pt")
 
 
+@pytest.mark.slow
 def test_resuming_is_deterministic_and_the_part_before_the_kill_matches_an_unbroken_run(killed, tmp_path):
     _, snapshot, kept = killed
     copies = [shutil.copytree(snapshot, tmp_path / name) for name in ("a", "b")]
@@ -123,6 +125,7 @@ def without_clock(rows):
     return [(step, {k: v for k, v in row.items() if k != "perf/fps"}) for step, row in rows]
 
 
+@pytest.mark.slow
 def test_a_checkpoint_of_another_config_is_not_resumed(killed, tmp_path):
     _, snapshot, _ = killed
     run = shutil.copytree(snapshot, tmp_path / "run")
@@ -132,6 +135,7 @@ def test_a_checkpoint_of_another_config_is_not_resumed(killed, tmp_path):
         train(cfg, run)
 
 
+@pytest.mark.slow
 def test_a_run_saved_before_ppo_compile_existed_resumes_both_ways(killed, tmp_path):
     """An older run's config.yaml and checkpoint lack ``ppo.compile``; it may differ on resume, so both resume."""
     _, snapshot, kept = killed
@@ -151,6 +155,7 @@ def test_a_run_saved_before_ppo_compile_existed_resumes_both_ways(killed, tmp_pa
     assert load_checkpoint(run / "checkpoint.pt")["config"]["ppo"]["compile"] is False
 
 
+@pytest.mark.slow
 def test_a_run_killed_before_its_first_checkpoint_cannot_be_resumed_and_starts_again(tmp_path):
     run = tmp_path / "run"
     run.mkdir()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import pytest
 import torch
 from conftest import FAST, TINY_PPO, compose_cfg
 
@@ -37,6 +38,7 @@ def read_scalars(path: Path) -> list[tuple[int, float]]:
         return [(int(step), float(value)) for step, value in csv.reader(handle)]
 
 
+@pytest.mark.slow
 def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(sweep_dir):
     runs = sorted((p for p in sweep_dir.iterdir() if p.is_dir()), key=lambda p: int(p.name.split("_")[0]))
     names = [

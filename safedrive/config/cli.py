@@ -22,7 +22,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 
 from safedrive.config import schema
 from safedrive.config.errors import ConfigError
-from safedrive.config.resume import check_free, check_resume
+from safedrive.config.resume import check_free, check_resume, load_resume_state
 from safedrive.config.variants import CONF_DIR
 
 schema.register()
@@ -48,12 +48,16 @@ def sweep_jobs(overrides: list[Override]) -> list[list[str]]:
     return jobs
 
 
-def compose_job(overrides: list[str]) -> tuple[DictConfig, Path]:
-    """The job's config and its run directory (a single run's); its Hydra settings (the launcher and its
-    keys) are composed and checked with it."""
+def compose_job(overrides: list[str], num: int | None = None) -> tuple[DictConfig, Path]:
+    """The job's config and its run directory: a single run's, or with ``num`` the directory of a sweep's job
+    ``num``. Its Hydra settings (the launcher and its keys) are composed and checked with it."""
     try:
-        cfg = compose("config", overrides=overrides, return_hydra_config=True)
-        run_dir = Path(str(cfg.hydra.run.dir))
+        if num is None:
+            cfg = compose("config", overrides=overrides, return_hydra_config=True)
+            run_dir = Path(str(cfg.hydra.run.dir))
+        else:
+            cfg = compose("config", overrides=[*overrides, f"hydra.job.num={num}"], return_hydra_config=True)
+            run_dir = Path(str(cfg.hydra.sweep.dir)) / str(cfg.hydra.sweep.subdir)
     except Exception as error:
         raise ConfigError(schema.describe_error(error)) from None
     with open_dict(cfg):
@@ -61,21 +65,22 @@ def compose_job(overrides: list[str]) -> tuple[DictConfig, Path]:
     return cfg, run_dir
 
 
-def check_job(cfg: DictConfig, overrides: Sequence[str], multirun: bool) -> None:
+def check_job(cfg: DictConfig, overrides: Sequence[str], multirun: bool) -> schema.Config | None:
+    """The job's checked config (None for a resume, which is checked against its run's saved config)."""
     if cfg.resume is None:
         try:
-            schema.check_config(cfg)
+            return schema.check_config(cfg)
         except ConfigError:
             raise
         except Exception as error:
             raise ConfigError(schema.describe_error(error)) from None
-        return
     if multirun:
         raise ConfigError(
             f"resume={cfg.resume!r} continues one run; to continue a sweep, launch it again with the same "
             "hydra.sweep.dir and each job resumes from its own checkpoint"
         )
     check_resume(Path(cfg.resume), [o for o in overrides if not o.startswith("resume=")], cfg)
+    return None
 
 
 def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
@@ -95,11 +100,14 @@ def check_command_line(argv: Sequence[str], conf_dir: Path = CONF_DIR) -> int:
         )
     jobs = sweep_jobs(overrides)
     with initialize_config_dir(str(conf_dir), version_base="1.3"):
-        for job in jobs:
-            cfg, run_dir = compose_job(job)
-            check_job(cfg, job, args.multirun)
-            if not args.multirun:
-                check_free(run_dir)  # before Hydra rewrites the run's .hydra/ record
+        for num, job in enumerate(jobs):
+            cfg, run_dir = compose_job(job, num if args.multirun else None)
+            run = check_job(cfg, job, args.multirun)
+            # Before Hydra rewrites the run's .hydra/ record: a directory that another trainer holds, or whose
+            # checkpoint is of another config, is refused now.
+            check_free(run_dir)
+            if run is not None:
+                load_resume_state(run_dir, OmegaConf.to_container(OmegaConf.structured(run), resolve=True))
     return len(jobs)
 
 

@@ -48,13 +48,13 @@ variant:
       _target_: transforms.ActionShield
       penalty: 0.0
       shield:
-        _target_: safedrive.policies.rule.TTCShield
+        _target_: safedrive.rule.TTCShield
         lanes_count: 3
         ttc: 8.0
         front_gap: 5.0
         rear_gap: 3.0
   agent:
-    _target_: safedrive.agents.lagrangian.LagrangianAgent
+    _target_: safedrive.lagrangian.LagrangianAgent
     cost_limit: 0.3
     cost_gamma: 0.98
     cost_lambda: 0.95

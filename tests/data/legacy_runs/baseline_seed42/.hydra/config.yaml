@@ -38,7 +38,7 @@ variant:
   order: 0
   transforms: {}
   agent:
-    _target_: safedrive.agents.ppo.PPOAgent
+    _target_: safedrive.agent.PPOAgent
 ppo:
   total_frames: 1024
   frames_per_batch: 1024

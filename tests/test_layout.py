@@ -1,0 +1,108 @@
+"""The shared parts of the layout: the backend registry and its protocol, the one validation system, the variant
+builder, and the light modules that checking a command line and reading results import."""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import subprocess
+import sys
+
+import pytest
+
+import safedrive.policies.rule
+from safedrive.agents.lagrangian import LagrangianAgent
+from safedrive.agents.multiplier import Lagrange
+from safedrive.config.errors import ConfigError
+from safedrive.config.rules import check_table
+from safedrive.config.variants import check_variant
+from safedrive.envs import backends
+from safedrive.envs.backend import Backend, backend_class, registry, resource_keys
+from safedrive.envs.highway import ACTION_NAMES, META_ACTIONS
+from tests.conftest import compose_cfg
+from transforms import RewardBlend, SafetyTerminate
+from transforms._args import ArgumentError, Number
+
+
+def test_the_registry_holds_each_public_module_of_the_backends_package():
+    modules = sorted(
+        p.stem for p in backends.__path__ and __import__("pathlib").Path(backends.__path__[0]).glob("*.py")
+    )
+    assert sorted(registry()) == [m for m in modules if not m.startswith("_")] == ["envpool", "gym"]
+    assert resource_keys() == ("backend.num_threads",)
+
+
+@pytest.mark.parametrize("name", list(registry()))
+def test_every_backend_has_the_protocols_members(name):
+    cls = backend_class(name)
+    members = [m for m in vars(Backend) if not m.startswith("_")] + list(Backend.__annotations__)
+    assert all(hasattr(cls, member) for member in members), [m for m in members if not hasattr(cls, m)]
+    backend = cls.evaluation(8)
+    assert backend.name == name and backend.batch[1] in (1, 8) and backend.capped(1).batch == backend.batch
+
+
+def test_an_unknown_backend_is_one_line():
+    with pytest.raises(ConfigError, match=r"^backend.name='carla' is not allowed; backend.name must be one of "):
+        backend_class("carla")
+
+
+def test_the_schema_the_transforms_and_the_multiplier_word_a_refusal_alike():
+    """One system: the same rule gives the same sentence, named by each layer's key."""
+    rule = Number(0, 1, low_open=True)
+    with pytest.raises(ConfigError) as schema_error:
+        check_table({"gamma": 1.5}, "ppo", {"gamma": rule})
+    assert str(schema_error.value) == "ppo.gamma=1.5 is not allowed; ppo.gamma must be in (0, 1]"
+    with pytest.raises(ArgumentError) as agent_error:
+        LagrangianAgent(0.1, cost_gamma=1.5, cost_lambda=0.95, multiplier={})
+    assert str(agent_error.value) == "cost_gamma=1.5 is not allowed; cost_gamma must be in (0, 1]"
+    with pytest.raises(ArgumentError) as blend_error:
+        RewardBlend(alpha=1.0, collision_penalty=3.0, deviation_penalty=1.0)
+    assert str(blend_error.value) == "alpha=1.0 is not allowed; alpha must be in [0, 1)"
+    with pytest.raises(ArgumentError, match=r"^ema_alpha=0 is not allowed; ema_alpha must be in \(0, 1\]$"):
+        Lagrange(0.1, "pid", ema_alpha=0)
+    with pytest.raises(ArgumentError, match=r"^max_deviations=0 is not allowed; .* or null to disable$"):
+        SafetyTerminate(max_collisions=1, max_deviations=0)
+
+
+def test_a_discount_of_exactly_one_is_allowed():
+    agent = LagrangianAgent(0.1, cost_gamma=1.0, cost_lambda=1.0, multiplier={"max": 2})
+    assert (agent.cost_gamma, agent.cost_lambda, agent.lagrange.max) == (1.0, 1.0, 2.0)
+
+
+def test_a_nested_node_is_built_once_per_check(monkeypatch):
+    built = []
+    original = safedrive.policies.rule.TTCShield.__init__
+
+    @functools.wraps(original)
+    def counting(self, *args, **kwargs):
+        built.append(kwargs)
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(safedrive.policies.rule.TTCShield, "__init__", counting)
+    variant = compose_cfg("variant=shield").variant
+    check_variant(variant.transforms, variant.agent)
+    assert len(built) == 1
+
+
+def test_the_meta_action_names_follow_highway_envs_order():
+    from highway_env.envs.common.action import DiscreteMetaAction
+
+    assert tuple(DiscreteMetaAction.ACTIONS_ALL.values()) == ACTION_NAMES
+    assert META_ACTIONS == {"left": 0, "idle": 1, "right": 2, "faster": 3, "slower": 4}
+
+
+@pytest.mark.slow
+def test_the_package_inits_the_registry_and_the_rules_load_no_torch():
+    code = (
+        "import sys, safedrive.config.cli, safedrive.envs.backend as b, safedrive.agents, safedrive.training, "
+        "safedrive.policies, safedrive.analysis, safedrive.envs.highway, transforms._args\n"
+        "b.registry()\n"
+        "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl', 'envpool')))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"
+
+
+def test_each_variant_builds_with_every_backend_as_checked():
+    for name in registry():
+        assert inspect.isclass(backend_class(name))

@@ -1,0 +1,79 @@
+"""Runs written before the modules moved into sub-packages (``tests/data/legacy_runs``, made by main at d69fee1)
+still evaluate, resume and report with today's code, and give the numbers that the old code wrote."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+from omegaconf import OmegaConf
+
+from safedrive import evaluate, report
+from safedrive.config.saved import load_saved
+from safedrive.training.checkpoint import load_checkpoint
+from safedrive.training.logs import whole_rows
+from safedrive.training.trainer import train
+
+LEGACY = Path(__file__).parent / "data" / "legacy_runs"
+COMPLETE = ("baseline_seed42", "lagrangian_shield_seed42")
+
+
+@pytest.fixture
+def legacy(tmp_path: Path) -> Path:
+    """A copy of the legacy runs (evaluation and resume write into them)."""
+    return Path(shutil.copytree(LEGACY, tmp_path / "legacy_runs"))
+
+
+def test_the_committed_runs_name_the_old_module_paths():
+    """The fixture is what it claims: configs and checkpoints of the flat layout."""
+    saved = OmegaConf.load(LEGACY / "lagrangian_shield_seed42" / "config.yaml")
+    assert saved.variant.agent._target_ == "safedrive.lagrangian.LagrangianAgent"
+    assert saved.variant.transforms.shield.shield._target_ == "safedrive.rule.TTCShield"
+    assert "_target_" not in saved.backend
+
+
+def test_their_configs_and_checkpoints_read_as_todays():
+    run = LEGACY / "lagrangian_shield_seed42"
+    for config in (load_saved(run), OmegaConf.create(load_checkpoint(run / "checkpoint.pt")["config"])):
+        assert config.variant.agent._target_ == "safedrive.agents.lagrangian.LagrangianAgent"
+        assert config.variant.transforms.shield.shield._target_ == "safedrive.policies.rule.TTCShield"
+    assert (
+        OmegaConf.load(LEGACY / "baseline_seed42" / "config.yaml").variant.agent._target_ == "safedrive.agent.PPOAgent"
+    )
+    assert load_saved(LEGACY / "baseline_seed42").variant.agent._target_ == "safedrive.agents.ppo.PPOAgent"
+
+
+@pytest.mark.parametrize("bare", [False, True])
+def test_they_evaluate_to_the_episodes_the_old_code_measured(legacy, bare):
+    runs = COMPLETE if not bare else ("lagrangian_shield_seed42",)
+    name = "eval_bare.json" if bare else "eval.json"
+    old = {run: json.loads((LEGACY / run / name).read_text()) for run in runs}
+    args = [str(legacy), "--episodes", "10", "--num-envs", "5"] if not bare else [str(legacy / runs[0])]
+    evaluate.main([*args, "--episodes", "10", "--num-envs", "5", *(["--bare"] if bare else [])])
+    for run in runs:
+        new = json.loads((legacy / run / name).read_text())
+        assert new["per_episode"] == old[run]["per_episode"]
+        assert new["metrics"] == old[run]["metrics"] and new["action_shares"] == old[run]["action_shares"]
+
+
+def test_a_killed_run_resumes_to_the_rows_the_old_code_wrote(legacy):
+    run = legacy / "lagrangian_shield_killed"
+    assert load_checkpoint(run / "checkpoint.pt")["frames"] == 1024  # killed after its first checkpoint
+    train(load_saved(run), run)
+    expected = json.loads((LEGACY / "lagrangian_shield_killed.resumed.json").read_text())
+    scalars = run / "csv" / "scalars"
+    written = {str(p.relative_to(scalars).with_suffix("")): p for p in scalars.rglob("*.csv")}
+    assert sorted(tag for tag in written if not tag.startswith("perf/")) == sorted(expected)
+    for tag, rows in expected.items():
+        assert [line.rstrip("\n") for _, line in whole_rows(written[tag])] == rows, tag
+    assert load_checkpoint(run / "checkpoint.pt")["complete"]
+
+
+def test_they_report(legacy, tmp_path, capsys):
+    (legacy / "lagrangian_shield_killed").rename(tmp_path / "not_evaluated")  # the report needs every eval.json
+    report.main([str(legacy), "--out", str(tmp_path / "report")])
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "PPO-Baseline" in text and "PPO-Lagrangian + shield" in text
+    assert "pools runs" not in capsys.readouterr().out
