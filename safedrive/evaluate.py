@@ -43,7 +43,6 @@ from torchrl.envs import ExplorationType
 from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
 from safedrive.analysis.episodes import run_episodes
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
-from safedrive.analysis.runs import find_runs
 from safedrive.analysis.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.analysis.video import log_videos_to_wandb, record_videos
 from safedrive.config.cli import composed
@@ -55,7 +54,7 @@ from safedrive.envs.factory import make_env
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
+from safedrive.training.checkpoint import CHECKPOINT, find_runs, load_checkpoint
 
 DEFAULT_SEED = 12345
 DEFAULT_ENVS = 10

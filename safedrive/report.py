@@ -76,7 +76,7 @@ def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
 
 
 def series(path: Path) -> dict[int, float]:
-    """A CSV file's whole ``step,value`` rows (:func:`safedrive.training.csv_rows.whole_rows`) as ``{step: value}``."""
+    """A CSV file's whole ``step,value`` rows (:func:`safedrive.training.logs.whole_rows`) as ``{step: value}``."""
     return {step: float(line.rstrip("\n").partition(",")[2]) for step, line in whole_rows(path)}
 
 

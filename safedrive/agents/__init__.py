@@ -1,0 +1,1 @@
+"""The agents: PPO, PPO-Lagrangian and its multiplier, their networks and numerical guards."""

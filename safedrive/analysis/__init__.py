@@ -1,0 +1,1 @@
+"""Reading results: episodes, crash attribution, behaviour tables, statistics, figures, metric names and videos."""

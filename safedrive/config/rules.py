@@ -1,5 +1,6 @@
 """The config's value checks: the rules of :mod:`transforms._args` (the one system that also checks the transforms'
 arguments and the agents' keys), raised as :class:`~safedrive.config.errors.ConfigError` under a config key.
+The rules themselves (``Number``, ``OneOf``, ``POSITIVE``, ...) are imported from :mod:`transforms._args`.
 
 >>> from types import SimpleNamespace
 >>> check_table(SimpleNamespace(gamma=1.5), "ppo", {"gamma": Number(0, 1, low_open=True)})
@@ -14,36 +15,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from safedrive.config.errors import ConfigError
-from transforms._args import (
-    AT_LEAST_ONE,
-    NON_NEGATIVE,
-    POSITIVE,
-    POSITIVE_INT,
-    UNIT_OPEN_LOW,
-    ArgumentError,
-    Check,
-    Number,
-    OneOf,
-    Optional,
-    Rule,
-    is_number,
-)
-
-__all__ = [
-    "AT_LEAST_ONE",
-    "NON_NEGATIVE",
-    "POSITIVE",
-    "POSITIVE_INT",
-    "UNIT_OPEN_LOW",
-    "Check",
-    "Number",
-    "OneOf",
-    "Optional",
-    "Rule",
-    "check_table",
-    "is_number",
-    "require",
-]
+from transforms._args import ArgumentError, Rule
 
 
 def require(ok: bool, key: str, value: Any, allowed: str) -> None:

@@ -23,20 +23,11 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, MissingMandat
 
 from safedrive.config import variants
 from safedrive.config.errors import ConfigError
-from safedrive.config.rules import (
-    AT_LEAST_ONE,
-    NON_NEGATIVE,
-    POSITIVE,
-    POSITIVE_INT,
-    UNIT_OPEN_LOW,
-    Number,
-    OneOf,
-    check_table,
-    require,
-)
+from safedrive.config.rules import check_table, require
 from safedrive.envs.backend import Backend, registry
 from safedrive.envs.highway import DEVIATION_MODES
 from safedrive.envs.ranges import check_highway_config
+from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT_OPEN_LOW, Number, OneOf
 
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these

@@ -156,3 +156,15 @@ def reason(error: BaseException) -> str:
     lines = str(error).strip().splitlines()
     first = lines[0].split(". ")[0].strip() if lines else ""
     return f"{type(error).__name__}: {first}" if first else type(error).__name__
+
+
+def find_runs(path: Path) -> list[Path]:
+    """``path`` itself if it holds a checkpoint, else its subdirectories that do (a multirun directory)."""
+    if not path.is_dir():
+        raise ConfigError(f"{path} is not a directory")
+    if (path / CHECKPOINT).is_file():
+        return [path]
+    runs = sorted(sub for sub in path.iterdir() if (sub / CHECKPOINT).is_file())
+    if not runs:
+        raise ConfigError(f"no {CHECKPOINT} in {path} or in its subdirectories")
+    return runs

@@ -13,8 +13,9 @@ from typing import Any, ClassVar
 
 from omegaconf import MISSING
 
-from safedrive.config.rules import AT_LEAST_ONE, check_table
+from safedrive.config.rules import check_table
 from safedrive.envs.backends._envpool_config import envpool_kwargs
+from transforms._args import AT_LEAST_ONE
 
 
 @dataclass

@@ -13,7 +13,8 @@ from typing import Any, ClassVar
 
 from omegaconf import MISSING
 
-from safedrive.config.rules import AT_LEAST_ONE, check_table, require
+from safedrive.config.rules import check_table, require
+from transforms._args import AT_LEAST_ONE
 
 
 @dataclass
