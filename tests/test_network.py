@@ -39,7 +39,8 @@ def test_the_default_run_connects_to_no_network_address(tmp_path):
     env.pop("WANDB_MODE", None)
     strace = shutil.which("strace")
     if strace:
-        command = [strace, "-f", "-qq", "-e", "trace=connect,sendto,sendmsg", "-o", str(log), *command]
+        # --seccomp-bpf: the traced process stops only at the traced calls, not at every system call
+        command = [strace, "-f", "--seccomp-bpf", "-qq", "-e", "trace=connect,sendto,sendmsg", "-o", str(log), *command]
     else:
         (tmp_path / "hook").mkdir()
         (tmp_path / "hook" / "sitecustomize.py").write_text(AUDIT_HOOK)

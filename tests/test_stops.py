@@ -33,32 +33,34 @@ def checkpoint_frames(run_dir: Path) -> int:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("signum, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
-def test_a_signal_stops_the_run_with_one_line_and_the_shells_exit_code(tmp_path, signum, code):
-    run_dir = tmp_path / "run"
-    process = train(run_dir, "ppo.total_frames=200000")
+def test_a_signal_stops_the_run_with_one_line_and_the_shells_exit_code(tmp_path):
+    """Ctrl-C (SIGINT) and SIGTERM, each to its own run; both run side by side."""
+    runs = {signal.SIGINT: tmp_path / "int", signal.SIGTERM: tmp_path / "term"}
+    processes = {signum: train(run_dir, "ppo.total_frames=200000") for signum, run_dir in runs.items()}
     deadline = time.monotonic() + 120
-    while checkpoint_frames(run_dir) < 512:
-        assert process.poll() is None and time.monotonic() < deadline, "the run ended before it could be stopped"
-        time.sleep(0.05)
-    process.send_signal(signum)
-    _, err = process.communicate(timeout=120)
-    assert process.returncode == code
-    assert "Traceback" not in err
-    last = err.strip().splitlines()[-1]
-    name = signal.Signals(signum).name
-    found = re.fullmatch(
-        rf"stopped by {name} at (\d+) frames; the checkpoint of (\d+) frames is kept in {re.escape(str(run_dir))}; "
-        rf"resume: python -m safedrive\.train resume={re.escape(str(run_dir))}",
-        last,
-    )
-    assert found, last
-    state = load_checkpoint(run_dir / "checkpoint.pt")
-    assert int(found[2]) == state["frames"] >= 512 and int(found[1]) >= state["frames"] and not state["complete"]
+    for signum, process in processes.items():
+        while checkpoint_frames(runs[signum]) < 512:
+            assert process.poll() is None and time.monotonic() < deadline, "the run ended before it was stopped"
+            time.sleep(0.05)
+        process.send_signal(signum)
+    for signum, process in processes.items():
+        _, err = process.communicate(timeout=120)
+        run_dir, name = runs[signum], signal.Signals(signum).name
+        assert process.returncode == 128 + signum == {signal.SIGINT: 130, signal.SIGTERM: 143}[signum]
+        assert "Traceback" not in err
+        last = err.strip().splitlines()[-1]
+        found = re.fullmatch(
+            rf"stopped by {name} at (\d+) frames; the checkpoint of (\d+) frames is kept in {re.escape(str(run_dir))}; "
+            rf"resume: python -m safedrive\.train resume={re.escape(str(run_dir))}",
+            last,
+        )
+        assert found, last
+        state = load_checkpoint(run_dir / "checkpoint.pt")
+        assert int(found[2]) == state["frames"] >= 512 and int(found[1]) >= state["frames"] and not state["complete"]
 
 
 @pytest.mark.slow
-def test_a_finished_run_says_where_it_is_and_how_to_evaluate_it(tmp_path):
+def test_a_finished_run_says_so_and_a_relaunch_of_another_config_leaves_its_record_as_it_was(tmp_path):
     run_dir = tmp_path / "run"
     out, err = train(run_dir, "ppo.total_frames=600").communicate(timeout=300)  # 600 frames: 3 batches of 256
     assert "not exactly divisible" not in err  # TorchRL's warning: the collector is asked for whole batches
@@ -69,13 +71,8 @@ def test_a_finished_run_says_where_it_is_and_how_to_evaluate_it(tmp_path):
     )
     assert "collecting 768 frames: ppo.total_frames=600 in whole batches of 256" in (run_dir / "train.log").read_text()
 
-
-@pytest.mark.slow
-def test_a_relaunch_refused_for_another_config_leaves_the_runs_record_as_it_was(tmp_path):
-    run_dir = tmp_path / "run"
-    assert train(run_dir, "ppo.total_frames=256").wait(timeout=300) == 0
     record = {path.name: path.read_bytes() for path in (run_dir / ".hydra").iterdir()}
-    relaunch = train(run_dir, "ppo.total_frames=256", "seed=7")
+    relaunch = train(run_dir, "ppo.total_frames=600", "seed=7")
     _, err = relaunch.communicate(timeout=120)
     assert relaunch.returncode == 2
     assert err.strip() == (

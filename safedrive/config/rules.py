@@ -3,6 +3,7 @@ arguments and the agents' keys), raised as :class:`~safedrive.config.errors.Conf
 The rules themselves (``Number``, ``OneOf``, ``POSITIVE``, ...) are imported from :mod:`transforms._args`.
 
 >>> from types import SimpleNamespace
+>>> from transforms._args import Number
 >>> check_table(SimpleNamespace(gamma=1.5), "ppo", {"gamma": Number(0, 1, low_open=True)})
 Traceback (most recent call last):
 ...
