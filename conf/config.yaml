@@ -22,6 +22,20 @@ progress: true
 # that already holds a checkpoint of the same config (e.g. a re-launched sweep) resumes by itself.
 resume: null
 
+# Evaluate the final policy when training ends: deterministic, on the plain task (a shield only where it is
+# deployed), on an eval seed of its own (not the reported evaluations' 12345); writes eval_final.json.
+# 0 episodes: no evaluation. A tuning study (python -m safedrive.tune) reads its objectives there.
+final_eval:
+  episodes: 0
+  seed: 777
+  num_envs: 10
+  backend: envpool
+
+# What a run returns to a tuning study (or any Hydra sweeper): these metrics of its final evaluation.
+tune:
+  objectives: [env_return, collisions_per_100km]
+  directions: [maximize, minimize]
+
 checkpoint:
   # Write checkpoint.pt (atomically) once this many frames have been collected since the last one, and
   # at the end. At one batch, a kill loses at most the batch in flight.

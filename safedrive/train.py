@@ -29,7 +29,9 @@ from safedrive.training.resources import cpu_budget
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
-def main(cfg: DictConfig) -> None:
+def main(cfg: DictConfig) -> list[float] | None:
+    """One job; returns the final evaluation's ``tune.objectives`` (None without ``final_eval.episodes``), which
+    Hydra hands to a sweeper as the job's return value."""
     hydra_cfg = HydraConfig.get()
     run_dir = Path(cfg.resume) if cfg.resume is not None else Path(hydra_cfg.runtime.output_dir)
     previous = signal.signal(signal.SIGTERM, _terminate)  # a Slurm preemption stops the run as Ctrl-C does
@@ -40,7 +42,9 @@ def main(cfg: DictConfig) -> None:
             from safedrive.training import trainer  # torch and TorchRL load here, once the config is checked
 
             trainer.train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
+            objectives = trainer.final_objectives(cfg, run_dir)
             print(trainer.closing_line(run_dir))
+            return objectives
     except (ConfigError, NonFiniteError) as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2 if isinstance(error, ConfigError) else 3)

@@ -11,10 +11,12 @@ import pytest
 from omegaconf import OmegaConf
 
 from safedrive import evaluate, report
+from safedrive.config.resume import resume_config
 from safedrive.config.saved import load_saved
 from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.logs import whole_rows
 from safedrive.training.trainer import train
+from tests.conftest import compose_cfg
 
 LEGACY = Path(__file__).parent / "data" / "legacy_runs"
 COMPLETE = ("baseline_seed42", "lagrangian_shield_seed42")
@@ -61,7 +63,7 @@ def test_they_evaluate_to_the_episodes_the_old_code_measured(legacy, bare):
 def test_a_killed_run_resumes_to_the_rows_the_old_code_wrote(legacy):
     run = legacy / "lagrangian_shield_killed"
     assert load_checkpoint(run / "checkpoint.pt")["frames"] == 1024  # killed after its first checkpoint
-    train(load_saved(run), run)
+    train(resume_config(compose_cfg(f"resume={run}"), run), run)  # what resume=<run> does
     expected = json.loads((LEGACY / "lagrangian_shield_killed.resumed.json").read_text())
     scalars = run / "csv" / "scalars"
     written = {str(p.relative_to(scalars).with_suffix("")): p for p in scalars.rglob("*.csv")}

@@ -25,7 +25,7 @@ from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 # May differ on resume: they change the display, the device, the thread count or whether the loss is compiled,
 # not what the run learns (beyond float rounding). A saved config that predates one of them takes this command's.
-RESUME_OVERRIDES = ("progress", "device", "torch_threads", "ppo.compile")
+RESUME_OVERRIDES = ("progress", "device", "torch_threads", "ppo.compile", "final_eval", "tune")
 RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
 
 
@@ -51,6 +51,10 @@ def config_difference(saved: Mapping[str, Any], current: Mapping[str, Any], pref
     return None
 
 
+def _may_change(key: str) -> bool:
+    return any(key == allowed or key.startswith(f"{allowed}.") for allowed in RESUME_OVERRIDES)
+
+
 def with_current(saved: DictConfig, cfg: DictConfig) -> DictConfig:
     """``saved`` with this command's value of each key that may differ on resume (:data:`RESUME_OVERRIDES`)."""
     for key in RESUME_OVERRIDES:
@@ -64,7 +68,7 @@ def check_resume(run_dir: Path, overrides: Sequence[str], cfg: DictConfig) -> No
         raise ConfigError(f"resume={str(run_dir)!r}: no {CHECKPOINT} in {run_dir}")
     if not (run_dir / "config.yaml").is_file():
         raise ConfigError(f"resume={str(run_dir)!r}: no config.yaml in {run_dir}")
-    changed = [o for o in overrides if o.split("=")[0].lstrip("+~") not in RESUME_OVERRIDES]
+    changed = [o for o in overrides if not _may_change(o.split("=")[0].lstrip("+~"))]
     if changed:
         raise ConfigError(
             f"resume={str(run_dir)!r} continues that run's saved config; drop {' '.join(changed)} "

@@ -21,6 +21,7 @@ from hydra.errors import MissingConfigException
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, MissingMandatoryValue, ValidationError
 
+from safedrive.analysis.metric_names import EVAL_METRICS
 from safedrive.config import variants
 from safedrive.config.errors import ConfigError
 from safedrive.config.rules import check_table, require
@@ -32,6 +33,7 @@ from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT,
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these
 WIDTH = Number(1, 65_536, integer=True)
+DIRECTIONS = ("maximize", "minimize")
 SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; a resumed run reseeds with seed + frames (+ env index)
 
 
@@ -151,6 +153,45 @@ class CheckpointConfig:
 
 
 @dataclass
+class FinalEvalConfig:
+    """An evaluation of the final policy when training ends (``episodes`` 0: none), into ``eval_final.json``."""
+
+    episodes: int = MISSING
+    seed: int = MISSING
+    num_envs: int = MISSING
+    backend: str = MISSING
+
+    def __post_init__(self) -> None:
+        check_table(
+            self,
+            "final_eval",
+            {
+                "episodes": Number(0, integer=True, text="an integer >= 0 (0: no evaluation)"),
+                "seed": Number(0, SEED_LIMIT - self.num_envs, integer=True),
+                "num_envs": AT_LEAST_ONE,
+                "backend": OneOf(list(registry())),
+            },
+        )
+
+
+@dataclass
+class TuneConfig:
+    """What a run returns to a tuning study: the final evaluation's ``objectives``, each with its direction."""
+
+    objectives: list[str] = MISSING
+    directions: list[str] = MISSING
+
+    def __post_init__(self) -> None:
+        require(len(self.objectives) >= 1, "tune.objectives", self.objectives, "one or more evaluation metrics")
+        for i, name in enumerate(self.objectives):
+            require(name in EVAL_METRICS, f"tune.objectives[{i}]", name, f"one of {list(EVAL_METRICS)}")
+        for i, direction in enumerate(self.directions):
+            require(direction in DIRECTIONS, f"tune.directions[{i}]", direction, f"one of {list(DIRECTIONS)}")
+        count = len(self.objectives)
+        require(len(self.directions) == count, "tune.directions", self.directions, f"{count} directions, one each")
+
+
+@dataclass
 class Config:
     env: EnvConfig = MISSING
     backend: Any = MISSING  # a backend's dataclass (safedrive.envs.backend), set by its conf/backend file
@@ -159,6 +200,8 @@ class Config:
     model: ModelConfig = MISSING
     logger: LoggerConfig = MISSING
     checkpoint: CheckpointConfig = MISSING
+    final_eval: FinalEvalConfig = MISSING
+    tune: TuneConfig = MISSING
     seed: int = MISSING
     device: str = MISSING
     torch_threads: int = MISSING

@@ -6,6 +6,7 @@ before any starts, then hands each job's config to :func:`train`.
 
 from __future__ import annotations
 
+import json
 import logging
 import random
 import signal
@@ -22,6 +23,7 @@ from torchrl.envs import EnvBase
 from tqdm import tqdm
 
 from safedrive.agents.guards import collected
+from safedrive.analysis.evaluation import EvalSetup, evaluate_run
 from safedrive.config.errors import NonFiniteError, Stopped, Terminated
 from safedrive.config.resume import load_resume_state
 from safedrive.config.schema import Config, check_config
@@ -34,6 +36,7 @@ from safedrive.training.recorder import Recorder, logs_missing, repair_logs
 from safedrive.training.resources import cpu_budget
 
 log = logging.getLogger(__name__)
+FINAL_EVAL = "eval_final.json"
 
 
 def seed_everything(seed: int) -> None:
@@ -121,12 +124,36 @@ def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, fram
     return frames
 
 
+def final_objectives(cfg: DictConfig, run_dir: Path) -> list[float] | None:
+    """The final evaluation's ``tune.objectives`` (the means), evaluating the final policy into ``eval_final.json``
+    unless that file already holds this policy under this setup; None when ``final_eval.episodes`` is 0."""
+    final = OmegaConf.to_container(cfg.final_eval, resolve=True)
+    if not final["episodes"]:
+        return None
+    path, frames = run_dir / FINAL_EVAL, load_checkpoint(run_dir / CHECKPOINT)["frames"]
+    setup = EvalSetup(final["episodes"], final["backend"], min(final["num_envs"], final["episodes"]), final["seed"])
+    result = json.loads(path.read_text()) if path.is_file() else {}
+    same = (result.get("episodes"), result.get("eval_seed"), result.get("backend"), result.get("frames"))
+    if same != (setup.episodes, setup.seed, setup.backend, frames):
+        setup.name = FINAL_EVAL
+        result = evaluate_run(run_dir, setup)
+    return [result["metrics"][name]["mean"] for name in cfg.tune.objectives]
+
+
 def closing_line(run_dir: Path) -> str:
     """What a finished job says last: where the run is, its final env return, and how to evaluate it."""
     state = load_checkpoint(run_dir / CHECKPOINT)
     last = state["history"][-1][1] if state["history"] else {}
     env_return = last.get("train/env_return", float("nan"))
     said = f"env return {env_return:.1f} (last batch)" if env_return == env_return else "no episode ended last batch"
+    final = run_dir / FINAL_EVAL
+    if final.is_file():  # the final evaluation's own numbers, where the run asked for one
+        result = json.loads(final.read_text())
+        metrics = {name: result["metrics"][name]["mean"] for name in ("env_return", "collisions_per_100km")}
+        said += (
+            f"; final evaluation ({result['episodes']} episodes): env return {metrics['env_return']:.1f}, "
+            f"{metrics['collisions_per_100km']:.1f} collisions per 100 km"
+        )
     return f"{run_dir}: {state['frames']} frames, {said}; evaluate: python -m safedrive.evaluate {run_dir}"
 
 

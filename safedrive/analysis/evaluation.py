@@ -1,0 +1,228 @@
+"""Evaluation: N episodes of a policy on the plain task, every metric with a 95% confidence interval.
+
+The command is :mod:`safedrive.evaluate`; the trainer calls :func:`evaluate_run` when ``final_eval.episodes`` asks
+for an evaluation at the end of training (the objectives of a tuning study).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import OmegaConf
+from tensordict import TensorDictBase
+from torchrl.envs import ExplorationType
+
+from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
+from safedrive.analysis.episodes import run_episodes
+from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
+from safedrive.analysis.stats import Interval, mean_ci, ratio_ci, wilson_ci
+from safedrive.analysis.video import log_videos_to_wandb, record_videos
+from safedrive.config.cli import composed
+from safedrive.config.errors import ConfigError
+from safedrive.config.variants import build_transforms
+from safedrive.envs.backend import Backend, backend_class
+from safedrive.envs.factory import make_env
+from safedrive.envs.highway import META_ACTIONS
+from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
+from safedrive.policies.rule import rule_actor
+from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
+
+DEFAULT_SEED = 12345
+DEFAULT_ENVS = 10
+DEFAULT_BACKEND = "envpool"  # its results are eval.json; another backend's are eval_<name>.json
+
+
+@dataclass
+class EvalSetup:
+    """What an evaluation runs: ``episodes`` per run on ``backend`` (``num_envs`` side by side), seeded with
+    ``seed``; the sampling policy if ``stochastic``; the agent without its shield if ``bare``; ``video`` episodes to
+    mp4; ``name`` the result file (default: :func:`result_name`)."""
+
+    episodes: int = 100
+    backend: str = DEFAULT_BACKEND
+    num_envs: int = DEFAULT_ENVS
+    seed: int = DEFAULT_SEED
+    stochastic: bool = False
+    bare: bool = False
+    video: int = 0
+    name: str | None = None
+    ttc: float = 8.0
+    constant: str | None = None
+    shield: bool = False
+
+
+def eval_backend(name: str, num_envs: int) -> Backend:
+    """The evaluation's backend: one highway-env env (gym), or ``num_envs`` EnvPool envs on up to 2 threads."""
+    return backend_class(name).evaluation(num_envs)
+
+
+def episode_columns(last: TensorDictBase) -> dict[str, np.ndarray]:
+    """Per-episode statistics from the last step of each episode."""
+
+    def column(key: str) -> np.ndarray:
+        return last[key].reshape(-1).to(torch.float64).numpy()
+
+    return {
+        "env_return": column("episode_env_reward"),
+        "episode_length": column("step_count"),
+        "collisions": column("episode_collision"),
+        "deviations": column("episode_deviation"),
+        "speed_sum": column("episode_speed"),
+    }
+
+
+def summarize(episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[str, Interval]:
+    n = episodes["episode_length"].size
+    distance = episodes["speed_sum"] / policy_frequency
+    per_100km = ratio_ci(episodes["collisions"], distance / 1e5)
+    return {
+        "env_return": mean_ci(episodes["env_return"]),
+        "episode_length": mean_ci(episodes["episode_length"]),
+        "collision_rate": wilson_ci(int((episodes["collisions"] > 0).sum()), n),
+        "deviation_rate": wilson_ci(int((episodes["deviations"] > 0).sum()), n),
+        "mean_speed": mean_ci(episodes["speed_sum"] / episodes["episode_length"]),
+        "distance": mean_ci(distance),
+        "collisions_per_100km": per_100km,
+    }
+
+
+def deployed_transforms(variant: dict[str, Any], bare: bool) -> list[Any]:
+    """The variant's transforms that act in deployment (a shield: ``acts_in_deployment``); none if ``bare``."""
+    if bare:
+        return []
+    return [transform for transform in build_transforms(variant) if getattr(transform, "acts_in_deployment", False)]
+
+
+def measure(
+    env_cfg: dict[str, Any],
+    policy: Any,
+    args: EvalSetup,
+    transforms: Sequence[Any] = (),
+    desc: str | None = None,
+) -> dict[str, Any]:
+    """``args.episodes`` episodes of ``policy`` on the plain task (with the deployed ``transforms`` only, e.g.
+    a shield): metrics, crash attribution, action shares and the shield's share of steps. ``desc`` names the
+    progress bar."""
+    backend = eval_backend(args.backend, args.num_envs)
+    num_envs = backend.batch[1]
+    env_fn = partial(make_env, env_cfg, backend, transforms)
+    exploration = ExplorationType.RANDOM if args.stochastic else ExplorationType.DETERMINISTIC
+    last, steps = run_episodes(env_fn, policy, args.episodes, num_envs, args.seed, exploration, desc)
+    actions = steps["action"].reshape(-1)
+    shielded = steps.get(("next", "shielded"), None)
+    episodes = episode_columns(last)
+    crashed = last["episode_collision"].reshape(-1) > 0
+    lanes = int(env_cfg["config"].get("lanes_count", 4))
+    crashes = crash_shares(attribute_crashes(last["observation"][crashed], lanes)) if crashed.any() else {}
+    metrics = summarize(episodes, float(env_cfg["config"].get("policy_frequency", 1)))
+    return {
+        "eval_seed": args.seed,
+        "episodes": args.episodes,
+        "backend": args.backend,
+        "num_envs": num_envs,
+        "policy": "stochastic" if args.stochastic else "deterministic",
+        "confidence": 0.95,
+        "metrics": {name: dict(zip(("mean", "low", "high"), value, strict=True)) for name, value in metrics.items()},
+        "crashes": int(crashed.sum()),
+        "crash_attribution": crashes,
+        "action_shares": dict(zip(ACTION_NAMES, action_shares(actions), strict=True)),
+        "shielded_share": None if shielded is None else float(shielded.to(torch.float64).mean()),
+        "per_episode": {name: values.tolist() for name, values in episodes.items()},
+    }
+
+
+def result_name(backend: str, stochastic: bool, bare: bool = False) -> str:
+    """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_<backend>*.json`` on a backend other
+    than the default (``eval_gym.json``); ``eval_bare*.json`` for the agent without its shield."""
+    on = "" if backend == DEFAULT_BACKEND else f"_{backend}"
+    parts = ("_bare" if bare else "", on, "_stochastic" if stochastic else "")
+    return "eval" + "".join(parts) + ".json"
+
+
+def write_result(out_dir: Path, result: dict[str, Any], stochastic: bool, name: str | None = None) -> None:
+    name = name or result_name(result["backend"], stochastic, bool(result.get("bare")))
+    tmp = out_dir / f".{name}.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    tmp.replace(out_dir / name)
+
+
+def evaluate_run(run_dir: Path, args: EvalSetup) -> dict[str, Any]:
+    """Evaluates one run directory's final policy and writes its ``eval.json``; returns what it wrote."""
+    state = load_checkpoint(run_dir / CHECKPOINT)
+    cfg = state["config"]
+    probe = make_env(cfg["env"], eval_backend(args.backend, 1))
+    obs_dim, n_actions = probe.observation_spec["observation"].shape[-1], probe.action_spec.space.n
+    probe.close()
+    if policy_shape(state) != (obs_dim, n_actions):
+        raise ConfigError(
+            f"{run_dir}: the policy takes {policy_shape(state)[0]} observations and {policy_shape(state)[1]} actions,"
+            f" the env of its config gives {obs_dim} and {n_actions}: an incompatible config"
+        )
+    actor = load_actor(state, obs_dim, n_actions)
+    meta = {
+        "run": str(run_dir),
+        "variant": cfg["variant"]["name"],
+        "train_seed": cfg["seed"],
+        "frames": state["frames"],
+        "bare": args.bare,
+    }
+    transforms = deployed_transforms(cfg["variant"], args.bare)
+    result = meta | measure(cfg["env"], actor, args, transforms, f"{run_dir.name} ({args.backend})")
+    if args.video:
+        videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
+        result["videos"] = [str(path) for path in videos]
+        if cfg["logger"].get("wandb"):
+            log_videos_to_wandb(run_dir, videos, result["metrics"], step=state["frames"])
+    write_result(run_dir, result, args.stochastic, args.name)
+    return result
+
+
+def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
+    """A reference policy on the default env config, into ``out_dir/eval.json``: the hand-written rule
+    (:mod:`safedrive.policies.rule`), or with ``--constant`` one meta-action throughout; with ``--shield``, behind the
+    shield variant's shield (``conf/variant/shield.yaml``)."""
+    cfg = OmegaConf.to_container(composed(["backend=gym", "variant=shield"]), resolve=True)
+    env_cfg = cfg["env"]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if args.constant is None:
+        policy, name = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc), "rule"
+    else:
+        policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
+    transforms = deployed_transforms(cfg["variant"], bare=not args.shield)
+    variant = f"{name} + shield" if args.shield else name
+    ttc = args.ttc if args.constant is None else None
+    meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
+    result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
+    write_result(out_dir, result, args.stochastic)
+    return result
+
+
+def table(results: Sequence[dict[str, Any]]) -> str:
+    head = "| run | " + " | ".join(METRICS.values()) + " |"
+    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    for result in results:
+        cells = []
+        for name in METRICS:
+            value = result["metrics"][name]
+            cells.append(f"{value['mean']:.3g} [{value['low']:.3g}, {value['high']:.3g}]")
+        lines.append(f"| {Path(result['run']).name} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "| run | crashes | ego into other | other into ego | unknown | " + " | ".join(ACTION_NAMES) + " | shielded |",
+    ]
+    lines.append("|" + "---|" * (6 + len(ACTION_NAMES)))
+    for result in results:
+        shares = result["crash_attribution"]
+        cells = [f"{shares.get(name, 0.0):.0%}" for name in CRASH_CLASSES]
+        actions = [f"{share:.1%}" for share in result["action_shares"].values()]
+        shielded = result.get("shielded_share")
+        actions.append("-" if shielded is None else f"{shielded:.1%}")
+        lines.append(f"| {Path(result['run']).name} | {result['crashes']} | " + " | ".join(cells + actions) + " |")
+    return "\n".join(lines)
