@@ -30,3 +30,5 @@ EVAL_METRICS = {
 }
 # Who ran into whom, from the last observation of a crashed episode (safedrive.analysis.attribution).
 CRASH_CLASSES = ("ego_into_other", "other_into_ego", "unknown")
+# The final evaluation of a run (``final_eval``): the objectives of a tuning study are read there.
+FINAL_EVAL = "eval_final.json"

@@ -24,6 +24,7 @@ from tqdm import tqdm
 
 from safedrive.agents.guards import collected
 from safedrive.analysis.evaluation import EvalSetup, evaluate_run
+from safedrive.analysis.metric_names import FINAL_EVAL
 from safedrive.config.errors import NonFiniteError, Stopped, Terminated
 from safedrive.config.resume import load_resume_state
 from safedrive.config.schema import Config, check_config
@@ -36,7 +37,6 @@ from safedrive.training.recorder import Recorder, logs_missing, repair_logs
 from safedrive.training.resources import cpu_budget
 
 log = logging.getLogger(__name__)
-FINAL_EVAL = "eval_final.json"
 
 
 def seed_everything(seed: int) -> None:

@@ -1,0 +1,1 @@
+"""Tuning: resumable Optuna studies over any config keys, each trial an ordinary training run."""
