@@ -6,7 +6,7 @@ name: driver
 dir: outputs/tune/${.name}
 n_trials: 24
 # Trials side by side, each capped at its share of the CPUs (torch_threads and the backend's threads).
-n_jobs: 1
+n_jobs: 2
 # Any Optuna sampler, built by Hydra: optuna.samplers.TPESampler, NSGAIISampler, RandomSampler, ...
 sampler:
   _target_: optuna.samplers.TPESampler
@@ -28,6 +28,8 @@ space:
     num_epochs: {type: int, low: 4, high: 20}
     minibatch_size: {type: categorical, choices: [64, 128, 256]}
     entropy_coeff: {type: float, low: 1.0e-4, high: 0.05, log: true}
+  backend:
+    num_envs: {type: categorical, choices: [8, 16, 64]}   # 128, 64 or 16 steps per env in a batch of 1,024
   model:
     hidden_sizes: {type: categorical, choices: [[128, 64], [256, 256]]}
     obs_norm: {type: categorical, choices: [false, true]}
