@@ -14,6 +14,7 @@ retrain its trials with more seeds.
 
 from __future__ import annotations
 
+import shlex
 import signal
 import sys
 from collections.abc import Sequence
@@ -48,8 +49,11 @@ def main(argv: Sequence[str] | None = None) -> Study:
         sys.exit(2)
     except (KeyboardInterrupt, Terminated) as stop:
         signum = getattr(stop, "signum", signal.SIGINT)
-        command = " ".join(["python -m safedrive.tune", *overrides])
-        print(f"stopped by {signal.Signals(signum).name}; the running trials kept their checkpoints; resume: {command}")
+        command = " ".join(["python -m safedrive.tune", *map(shlex.quote, overrides)])
+        print(
+            f"stopped by {signal.Signals(signum).name}; the running trials kept their checkpoints; resume: {command}",
+            file=sys.stderr,
+        )
         sys.exit(128 + signum)
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -182,13 +182,19 @@ class TuneConfig:
     directions: list[str] = MISSING
 
     def __post_init__(self) -> None:
-        require(len(self.objectives) >= 1, "tune.objectives", self.objectives, "one or more evaluation metrics")
-        for i, name in enumerate(self.objectives):
-            require(name in EVAL_METRICS, f"tune.objectives[{i}]", name, f"one of {list(EVAL_METRICS)}")
-        for i, direction in enumerate(self.directions):
-            require(direction in DIRECTIONS, f"tune.directions[{i}]", direction, f"one of {list(DIRECTIONS)}")
-        count = len(self.objectives)
-        require(len(self.directions) == count, "tune.directions", self.directions, f"{count} directions, one each")
+        check_objectives(self.objectives, self.directions, "tune")
+
+
+def check_objectives(objectives: list[str], directions: list[str], prefix: str) -> None:
+    """Metrics of the final evaluation, each with ``maximize`` or ``minimize`` (``tune`` or ``study`` keys)."""
+    require(len(objectives) >= 1, f"{prefix}.objectives", objectives, "one or more evaluation metrics")
+    for i, name in enumerate(objectives):
+        allowed = f"a metric that the final evaluation writes: one of {list(EVAL_METRICS)}"
+        require(name in EVAL_METRICS, f"{prefix}.objectives[{i}]", name, allowed)
+    for i, direction in enumerate(directions):
+        require(direction in DIRECTIONS, f"{prefix}.directions[{i}]", direction, f"one of {list(DIRECTIONS)}")
+    count = len(objectives)
+    require(len(directions) == count, f"{prefix}.directions", directions, f"{count} directions, one each")
 
 
 @dataclass

@@ -18,11 +18,10 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from optuna.distributions import BaseDistribution
 
-from safedrive.analysis.metric_names import EVAL_METRICS
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError
 from safedrive.config.rules import check_table, require
-from safedrive.config.schema import DIRECTIONS
+from safedrive.config.schema import check_objectives
 from safedrive.config.variants import check_node
 from safedrive.envs.backend import backend_class
 from safedrive.training.resources import cpu_budget
@@ -46,14 +45,7 @@ class StudySpec:
 
     def __post_init__(self) -> None:
         check_table(self, "study", {"n_trials": AT_LEAST_ONE, "n_jobs": AT_LEAST_ONE})
-        require(len(self.objectives) >= 1, "study.objectives", self.objectives, "one or more evaluation metrics")
-        for i, name in enumerate(self.objectives):
-            allowed = f"a metric that the final evaluation writes: one of {list(EVAL_METRICS)}"
-            require(name in EVAL_METRICS, f"study.objectives[{i}]", name, allowed)
-        for i, direction in enumerate(self.directions):
-            require(direction in DIRECTIONS, f"study.directions[{i}]", direction, f"one of {list(DIRECTIONS)}")
-        count = len(self.objectives)
-        require(len(self.directions) == count, "study.directions", self.directions, f"{count} directions, one each")
+        check_objectives(self.objectives, self.directions, "study")
         check_node(self.sampler, "study.sampler")
 
     @property
