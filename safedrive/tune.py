@@ -26,7 +26,7 @@ from safedrive.config.cli import parse_overrides
 from safedrive.config.errors import ConfigError, Terminated
 from safedrive.config.variants import CONF_DIR
 from safedrive.tuning.spec import load_spec
-from safedrive.tuning.study import Study, front_figure, front_table
+from safedrive.tuning.study import Study, front_figure, front_table, trials_table
 
 
 def main(argv: Sequence[str] | None = None) -> Study:
@@ -63,7 +63,10 @@ def main(argv: Sequence[str] | None = None) -> Study:
 
 def report(study: Study) -> None:
     table = front_table(study.spec, study.optuna)
-    (study.spec.path / "pareto.md").write_text(f"# Study {study.spec.name}: the Pareto front\n\n{table}\n")
+    every = "\n".join(trials_table(study.spec, study.optuna.trials))
+    (study.spec.path / "pareto.md").write_text(
+        f"# Study {study.spec.name}\n\n## The Pareto front\n\n{table}\n\n## Every trial\n\n{every}\n"
+    )
     figure = front_figure(study.spec, study.optuna, study.spec.path / "pareto.png")
     print(f"\nPareto front of {study.spec.name} ({study.spec.path / 'pareto.md'}, {figure}):\n\n{table}")
     print(f"\nopen the study: optuna-dashboard {study.spec.storage}")

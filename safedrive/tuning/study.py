@@ -14,6 +14,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,19 +164,23 @@ def _duration(seconds: float) -> str:
     return f"{minutes // 60} h {minutes % 60:02d} min" if minutes >= 60 else f"{minutes} min"
 
 
+def trials_table(spec: StudySpec, trials: Sequence[optuna.trial.FrozenTrial]) -> list[str]:
+    """Trials as markdown rows: number, state, values and objectives."""
+    keys = list(spec.distributions)
+    named = zip(spec.objectives, spec.directions, strict=True)
+    head = ["trial", "state", *keys, *(f"{name} ({direction})" for name, direction in named)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for trial in sorted(trials, key=lambda trial: trial.number):
+        values = [f"{v:.3g}" for v in trial.values or []] or ["-"] * len(spec.objectives)
+        params = [_short(trial.params[key]) if key in trial.params else "-" for key in keys]
+        lines.append("| " + " | ".join([str(trial.number), trial.state.name.lower(), *params, *values]) + " |")
+    return lines
+
+
 def front_table(spec: StudySpec, study: optuna.Study) -> str:
     """The Pareto front (the best trial, for one objective) as a markdown table, with each trial's retrain command."""
-    keys = list(spec.distributions)
-    head = [
-        "trial",
-        *keys,
-        *(f"{name} ({direction})" for name, direction in zip(spec.objectives, spec.directions, strict=True)),
-    ]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     best = sorted(study.best_trials, key=lambda trial: trial.number)
-    for trial in best:
-        cells = [str(trial.number), *(_short(trial.params[key]) for key in keys), *(f"{v:.3g}" for v in trial.values)]
-        lines.append("| " + " | ".join(cells) + " |")
+    lines = trials_table(spec, best)
     lines += ["", "Retrain a trial's config with more seeds:", ""]
     lines += [f"- trial {t.number}: `{retrain_command(spec, t.params, t.number, range(1, 6))}`" for t in best]
     return "\n".join(lines)
