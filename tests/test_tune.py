@@ -70,7 +70,7 @@ def test_three_trials_are_three_runs_whose_evaluations_are_the_studys_values(tin
     assert [line.split("]")[0] for line in lines] == ["[1/3", "[2/3", "[3/3"]
     assert all(f"{key}=" in lines[0] for key in SPACE) and "Pareto front: trials [" in lines[0]
     assert "python -m safedrive.train -m " in out and (path / "pareto.png").stat().st_size > 0
-    assert "| trial | ppo.lr |" in (path / "pareto.md").read_text()
+    assert "| trial | state | ppo.lr |" in (path / "pareto.md").read_text()
 
 
 @pytest.mark.slow

@@ -64,13 +64,14 @@ class Study:
         self.processes: set[subprocess.Popen] = set()
         self.stopping = False
         self.started = time.monotonic()
-        self.done_here = 0
+        self.done_here = self.finished_before = 0
 
     def run(self, say: Any = print) -> None:
         """Runs trials until ``n_trials`` have finished (complete or failed), resuming interrupted ones first."""
         with run_lock(self.spec.path):
             interrupted = [t.number for t in self.optuna.get_trials(states=(TrialState.RUNNING,))]
-            todo = max(0, self.spec.n_trials - self.finished() - len(interrupted))
+            self.finished_before = self.finished()
+            todo = max(0, self.spec.n_trials - self.finished_before - len(interrupted))
             say(self.opening(len(interrupted), todo))
             jobs = [(number, None) for number in interrupted] + [(None, None)] * todo
             with ThreadPoolExecutor(max_workers=self.spec.n_jobs) as pool:
@@ -150,7 +151,8 @@ class Study:
         left = total - self.done_here
         eta = (time.monotonic() - self.started) / self.done_here * left
         return (
-            f"[{self.finished()}/{self.spec.n_trials}] trial {outcome.number} ({outcome.seconds / 60:.1f} min): "
+            f"[{self.finished_before + self.done_here}/{self.spec.n_trials}] "
+            f"trial {outcome.number} ({outcome.seconds / 60:.1f} min): "
             f"{params} -> {got}; Pareto front: trials {front}; ETA {_duration(eta)}"
         )
 
