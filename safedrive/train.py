@@ -40,10 +40,12 @@ def main(cfg: DictConfig) -> list[float] | None:
             cfg = resume_config(cfg, run_dir)
         with run_lock(run_dir):
             from safedrive.training import trainer  # torch and TorchRL load here, once the config is checked
+            from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
             trainer.train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
-            objectives = trainer.final_objectives(cfg, run_dir)
-            print(trainer.closing_line(run_dir))
+            state = load_checkpoint(run_dir / CHECKPOINT)  # read once, for both
+            objectives = trainer.final_objectives(cfg, run_dir, state)
+            print(trainer.closing_line(run_dir, state))
             return objectives
     except (ConfigError, NonFiniteError) as error:
         print(f"error: {error}", file=sys.stderr)

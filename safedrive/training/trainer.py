@@ -30,7 +30,7 @@ from safedrive.config.resume import load_resume_state
 from safedrive.config.schema import Config, check_config
 from safedrive.config.variants import build_agent, build_transforms
 from safedrive.envs.factory import make_env
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint, set_rng_state
+from safedrive.training.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
 from safedrive.training.loggers import make_logger
 from safedrive.training.metrics import batch_metrics
 from safedrive.training.recorder import Recorder, logs_missing, repair_logs
@@ -124,13 +124,14 @@ def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, fram
     return frames
 
 
-def final_objectives(cfg: DictConfig, run_dir: Path) -> list[float] | None:
+def final_objectives(cfg: DictConfig, run_dir: Path, state: dict[str, Any]) -> list[float] | None:
     """The final evaluation's ``tune.objectives`` (the means), evaluating the final policy into ``eval_final.json``
-    unless that file already holds this policy under this setup; None when ``final_eval.episodes`` is 0."""
+    unless that file already holds this policy (``state``, the run's checkpoint) under this setup; None when
+    ``final_eval.episodes`` is 0."""
     final = OmegaConf.to_container(cfg.final_eval, resolve=True)
     if not final["episodes"]:
         return None
-    path, frames = run_dir / FINAL_EVAL, load_checkpoint(run_dir / CHECKPOINT)["frames"]
+    path, frames = run_dir / FINAL_EVAL, state["frames"]
     setup = EvalSetup(final["episodes"], final["backend"], min(final["num_envs"], final["episodes"]), final["seed"])
     result = json.loads(path.read_text()) if path.is_file() else {}
     same = (result.get("episodes"), result.get("eval_seed"), result.get("backend"), result.get("frames"))
@@ -140,9 +141,9 @@ def final_objectives(cfg: DictConfig, run_dir: Path) -> list[float] | None:
     return [result["metrics"][name]["mean"] for name in cfg.tune.objectives]
 
 
-def closing_line(run_dir: Path) -> str:
-    """What a finished job says last: where the run is, its final env return, and how to evaluate it."""
-    state = load_checkpoint(run_dir / CHECKPOINT)
+def closing_line(run_dir: Path, state: dict[str, Any]) -> str:
+    """What a finished job says last: where the run is, its final env return (``state``, the run's checkpoint),
+    and how to evaluate it."""
     last = state["history"][-1][1] if state["history"] else {}
     env_return = last.get("train/env_return", float("nan"))
     said = f"env return {env_return:.1f} (last batch)" if env_return == env_return else "no episode ended last batch"

@@ -12,6 +12,7 @@ import dataclasses
 import shlex
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -57,8 +58,9 @@ class StudySpec:
         """Optuna's RDB storage: a SQLite file in the study's directory."""
         return f"sqlite:///{(self.path / 'study.db').resolve()}"
 
-    @property
+    @cached_property
     def distributions(self) -> dict[str, BaseDistribution]:
+        """The space as Optuna distributions, parsed once."""
         return space(self.space)
 
     def trial_overrides(self, params: Mapping[str, Any]) -> list[str]:

@@ -9,7 +9,6 @@ by side, each capped at its share of the CPUs.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import threading
@@ -73,10 +72,10 @@ class Study:
             self.finished_before = self.finished()
             todo = max(0, self.spec.n_trials - self.finished_before - len(interrupted))
             say(self.opening(len(interrupted), todo))
-            jobs = [(number, None) for number in interrupted] + [(None, None)] * todo
+            jobs: list[int | None] = [*interrupted, *[None] * todo]  # a trial number to resume, or a new trial
             with ThreadPoolExecutor(max_workers=self.spec.n_jobs) as pool:
                 try:
-                    for outcome in pool.map(lambda job: self.run_trial(job[0]), jobs):
+                    for outcome in pool.map(self.run_trial, jobs):
                         self.done_here += 1
                         if outcome.note != "stopped":
                             say(self.progress(outcome, len(jobs)))
@@ -95,9 +94,9 @@ class Study:
         return len(self.optuna.get_trials(states=(TrialState.COMPLETE, TrialState.FAIL)))
 
     def opening(self, interrupted: int, todo: int) -> str:
-        done = self.finished()
         return (
-            f"study {self.spec.name} in {self.spec.path}: {done} of {self.spec.n_trials} trials finished, "
+            f"study {self.spec.name} in {self.spec.path}: "
+            f"{self.finished_before} of {self.spec.n_trials} trials finished, "
             f"{interrupted} interrupted (resumed from their checkpoints), {todo} to start; {self.spec.n_jobs} at once"
         )
 
@@ -118,7 +117,7 @@ class Study:
         command = [sys.executable, "-m", "safedrive.train", *self.spec.trial_overrides(params), *self.resources]
         command += ["progress=false", f"hydra.run.dir={run_dir}"]
         with run_dir.with_suffix(".log").open("a") as log:
-            process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+            process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT)
             with self.lock:
                 self.processes.add(process)
             code = process.wait()
