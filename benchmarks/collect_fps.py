@@ -45,7 +45,7 @@ def main() -> None:
     with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
         cfg = compose("config", overrides=["backend=gym", f"env.id={args.env}"])
     env_fn = partial(make_env, OmegaConf.to_container(cfg.env, resolve=True), check_config(cfg).backend)
-    actor = make_actor(70, 5, cfg.model.hidden_sizes, cfg.model.activation)
+    actor = make_actor(70, 5, cfg.model)
     total = args.frames * (args.batches + 1)
     common = dict(frames_per_batch=args.frames, total_frames=total)
 

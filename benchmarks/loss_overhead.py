@@ -38,8 +38,8 @@ OBS_DIM, N_ACTIONS, MINIBATCH = 70, 5, 256
 
 def pipeline_loss(ppo: Any, model: Any) -> ClipPPOLoss:
     """The loss module as ``safedrive.agents.ppo.PPOAgent.build`` makes it (before ``ppo.compile``)."""
-    actor = make_actor(OBS_DIM, N_ACTIONS, model.hidden_sizes, model.activation)
-    return ppo_loss(actor, make_critic(OBS_DIM, model.hidden_sizes, model.activation), ppo)
+    actor = make_actor(OBS_DIM, N_ACTIONS, model)
+    return ppo_loss(actor, make_critic(OBS_DIM, model), ppo)
 
 
 def minibatch() -> TensorDict:

@@ -101,7 +101,7 @@ def torchrl_env(cfg: DictConfig, seconds: float) -> float:
 def collection(cfg: DictConfig, frames: int, batches: int = 2) -> float:
     torch.set_num_threads(cfg.torch_threads)
     env_fn = partial(make_env, OmegaConf.to_container(cfg.env, resolve=True), check_config(cfg).backend)
-    actor = make_actor(70, 5, cfg.model.hidden_sizes, cfg.model.activation)
+    actor = make_actor(70, 5, cfg.model)
     common = dict(frames_per_batch=frames, total_frames=frames * (batches + 1))
     workers = cfg.backend.get("num_workers", 1)
     if workers > 1:

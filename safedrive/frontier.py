@@ -8,7 +8,9 @@ differ (``lagrangian cost_limit=0.3``); each seed is one sample. It writes:
 
 - ``frontier.png``: one small point per run, and each config's mean over seeds with 95% t intervals on both
   axes; the reference policy (``--reference``, an ``eval.json`` of ``safedrive.evaluate --rule``) with its
-  interval over episodes;
+  interval over episodes (``--reference`` is repeatable);
+- ``learning.png``: env return and collisions per 100 km against frames per config (the mean over seeds, a
+  95% band), the references as horizontal lines;
 - ``lambda.png``: lambda against frames for the lagrangian configs (mean over seeds, 95% band);
 - ``frontier.md``: the table (mean [95% CI] over seeds), the tests against the baseline (Welch, Holm over the
   configs), the crash attribution and the action shares.
@@ -17,7 +19,6 @@ differ (``lagrangian cost_limit=0.3``); each seed is one sample. It writes:
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -28,6 +29,7 @@ from omegaconf import OmegaConf
 
 from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
+from safedrive.analysis.learning import learning_section, read_references
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError, OneLineParser
@@ -108,12 +110,12 @@ def _cell(values: Sequence[float]) -> str:
     return f"{mean:.3g} [{low:.3g}, {high:.3g}]"
 
 
-def table(groups: Mapping[str, list[Run]], eval_file: str, reference: Mapping[str, Any] | None) -> list[str]:
+def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[Mapping[str, Any]]) -> list[str]:
     lines = ["| config | seeds | " + " | ".join(COLUMNS.values()) + " |", "|" + "---|" * (len(COLUMNS) + 2)]
     for name, group in groups.items():
         cells = [_cell(per_seed({name: group}, eval_file, metric)[name]) for metric in COLUMNS]
         lines.append(f"| {name} | {len(group)} | " + " | ".join(cells) + " |")
-    if reference is not None:
+    for reference in references:
         m = reference["metrics"]
         cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in COLUMNS]
         lines.append(
@@ -137,16 +139,21 @@ def test_lines(groups: Mapping[str, list[Run]], eval_file: str, baseline: str | 
 
 
 def build(
-    paths: Sequence[Path], out_dir: Path, eval_file: str, reference_path: Path | None, baseline: str | None = None
+    paths: Sequence[Path],
+    out_dir: Path,
+    eval_file: str,
+    reference_paths: Sequence[Path] = (),
+    baseline: str | None = None,
+    smooth: int = 5,
 ) -> str:
     """Writes the figures and ``frontier.md`` to ``out_dir``; returns the markdown."""
     runs = [run for path in paths for run in load_runs(path, [eval_file])]
     groups = group_runs(runs, eval_file)
-    reference = json.loads(reference_path.read_text()) if reference_path else None
+    references = read_references(reference_paths)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = {name: [[metric_of(r, eval_file, m) for m in AXES] for r in group] for name, group in groups.items()}
     variants_of = {name: group[0].variant for name, group in groups.items()}
-    plots.frontier_figure(out_dir / "frontier.png", points, variants_of, reference)
+    plots.frontier_figure(out_dir / "frontier.png", points, variants_of, references)
     first = next(iter(groups.values()))[0].evaluations[eval_file]
     lines = [
         "# Safety-return frontier",
@@ -156,7 +163,7 @@ def build(
         "",
         "![frontier](frontier.png)",
         "",
-        *table(groups, eval_file, reference),
+        *table(groups, eval_file, references),
         "",
         *test_lines(groups, eval_file, baseline),
         "Crash attribution (from each crash's last observation) and action shares:",
@@ -170,6 +177,7 @@ def build(
         }
         plots.lambda_figure(out_dir / "lambda.png", curves, {name: variants_of[name] for name in curves})
         lines += ["", "![lambda](lambda.png)"]
+    lines += ["", *learning_section(groups, out_dir, smooth, references)]
     text = "\n".join(lines) + "\n"
     (out_dir / "frontier.md").write_text(text)
     return text
@@ -180,13 +188,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("paths", type=Path, nargs="+", help="multirun directories (or run directories)")
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--eval-file", default="eval.json", help="the evaluation file of each run (eval.json)")
-    parser.add_argument("--reference", type=Path, help="an eval.json of the reference policy (evaluate --rule)")
+    parser.add_argument(
+        "--reference",
+        type=Path,
+        action="append",
+        default=[],
+        help="an eval.json of a reference policy (evaluate --rule), repeatable",
+    )
+    parser.add_argument("--smooth", type=int, default=5, help="the learning curves' trailing mean, in batches (5)")
     parser.add_argument("--baseline", help="the config the others are tested against (default: the first baseline)")
     args = parser.parse_args(argv)
-    if args.reference is not None and not args.reference.is_file():
-        parser.error(f"--reference {args.reference} is not a file")
+    for reference in args.reference:
+        if not reference.is_file():
+            parser.error(f"--reference {reference} is not a file")
+    if args.smooth < 1:
+        parser.error(f"--smooth={args.smooth} is not allowed; --smooth must be >= 1")
     try:
-        print(build(args.paths, args.out, args.eval_file, args.reference, args.baseline))
+        print(build(args.paths, args.out, args.eval_file, args.reference, args.baseline, args.smooth))
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

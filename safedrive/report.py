@@ -5,8 +5,10 @@
 
 Runs are grouped by variant (``variant.name`` in each run's ``config.yaml``); each seed is one sample.
 
-- Curves (Figures 1-3, collisions): each seed's CSV series is smoothed by a trailing mean over
-  ``--smooth`` batches; the line is the mean over seeds and the band its 95% Student-t interval.
+- Curves (Figures 1-3, collisions, and the learning curves of env return and collisions per 100 km, where
+  each ``--reference``, an eval.json of a reference policy, adds a horizontal line): each seed's CSV series is
+  smoothed by a trailing mean over ``--smooth`` batches; the line is the mean over seeds and the band its 95%
+  Student-t interval.
 - Figure 4: the per-batch mean episode length of every batch after training "stabilised", pooled over
   seeds. Default cut-off: the second half of each run's frames (``--stable-fraction 0.5``). The paper's
   "(episode>70)" is ``--stable-after-episodes 70``; with 64 envs the first batch alone holds about 150
@@ -34,6 +36,7 @@ from omegaconf import OmegaConf
 
 from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
+from safedrive.analysis.learning import curve_matrix, learning_section, read_references
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config import variants
@@ -139,26 +142,6 @@ def variant_order(runs: Sequence[Run]) -> list[str]:
     names = {run.variant for run in runs}
     order = list(variants.registry())
     return [name for name in order if name in names] + sorted(names - set(order))
-
-
-def trailing_mean(values: np.ndarray, window: int) -> np.ndarray:
-    """Mean of the last ``window`` values present (NaN: absent), at each index."""
-    out = np.full_like(values, np.nan)
-    for i in range(len(values)):
-        chunk = values[max(0, i - window + 1) : i + 1]
-        if not np.isnan(values[i]) and np.any(~np.isnan(chunk)):
-            out[i] = np.nanmean(chunk)
-    return out
-
-
-def curve_matrix(runs: Sequence[Run], metric: str, window: int) -> tuple[np.ndarray, np.ndarray]:
-    """(frames, [frames x seeds]) with NaN where a seed logged nothing (no episode ended in that batch)."""
-    frames = np.array(sorted({step for run in runs for step in run.scalars[metric]}))
-    columns = []
-    for run in runs:
-        series = np.array([run.scalars[metric].get(int(step), np.nan) for step in frames])
-        columns.append(trailing_mean(series, window))
-    return frames, np.stack(columns, axis=1)
 
 
 def stable_lengths(runs: Sequence[Run], cutoff: Cutoff) -> np.ndarray:
@@ -319,7 +302,9 @@ def evaluation_section(groups: dict[str, list[Run]], eval_file: str) -> list[str
     ]
 
 
-def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_files: Sequence[str]) -> str:
+def build_report(
+    path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_files: Sequence[str], references: Sequence[Path] = ()
+) -> str:
     """Writes the figures and ``report.md`` to ``out_dir``; returns the markdown."""
     runs = load_runs(path, eval_files)
     groups = {
@@ -335,6 +320,7 @@ def build_report(path: Path, out_dir: Path, smooth: int, cutoff: Cutoff, eval_fi
     lines += [
         *training_table(groups, last=5),
         *figure_sections(groups, out_dir, smooth, cutoff),
+        *learning_section(groups, out_dir, smooth, read_references(references)),
         *evaluation_sections(runs, groups, path, eval_files),
     ]
     text = "\n".join(lines) + "\n"
@@ -356,7 +342,17 @@ def main(argv: Sequence[str] | None = None) -> None:
         action="append",
         help="an evaluation file to tabulate, repeatable (default: each eval*.json file present)",
     )
+    parser.add_argument(
+        "--reference",
+        type=Path,
+        action="append",
+        default=[],
+        help="an eval.json of a reference policy (evaluate --rule), repeatable: a line in the learning curves",
+    )
     args = parser.parse_args(argv)
+    for reference in args.reference:
+        if not reference.is_file():
+            parser.error(f"--reference {reference} is not a file")
     if args.smooth < 1:
         parser.error(f"--smooth={args.smooth} is not allowed; --smooth must be >= 1")
     if not 0 <= args.stable_fraction < 1:
@@ -366,7 +362,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     cutoff = Cutoff(args.stable_fraction, args.stable_after_episodes)
     try:
         text = build_report(
-            args.path, args.out or args.path / "report", args.smooth, cutoff, args.eval_file or EVAL_FILES
+            args.path,
+            args.out or args.path / "report",
+            args.smooth,
+            cutoff,
+            args.eval_file or EVAL_FILES,
+            args.reference,
         )
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)

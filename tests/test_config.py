@@ -119,7 +119,7 @@ SCHEMA_RULES = [
     (["ppo.lrr=1"], "ppo.lrr is not a known key; allowed: total_frames"),
     (["+ppo.lrr=1"], "ppo.lrr is not a known key; allowed: total_frames"),
     (["+env.deviaton=road"], "env.deviaton is not a known key; allowed: id, deviation"),
-    (["model.width=3"], "model.width is not a known key; allowed: hidden_sizes, activation"),
+    (["model.width=3"], "model.width is not a known key; allowed: name, hidden_sizes, activation"),
     (["logger.tensorboard=true"], "logger.tensorboard is not a known key; allowed: csv, wandb, project"),
     (["+checkpoint.keep=3"], "checkpoint.keep is not a known key; allowed: every_frames"),
     (["variant=soft", f"+{RB}.beta=1"], f"{RB}.beta is not a known key; allowed: alpha"),

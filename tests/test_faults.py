@@ -27,7 +27,8 @@ from safedrive.report import read_scalars
 from safedrive.training import checkpoint
 from safedrive.training.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 
-CONFIG = {key: {"name": "baseline"} if key == "variant" else {} for key in CONFIG_KEYS} | {"seed": 1}
+NAMED = {"variant": {"name": "baseline"}, "model": {"name": "mlp"}}
+CONFIG = {key: NAMED.get(key, {}) for key in CONFIG_KEYS} | {"seed": 1}
 
 
 def save_good(path: Path) -> bytes:

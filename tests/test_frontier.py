@@ -32,13 +32,17 @@ def test_the_rule_reference_is_evaluated_like_a_run(rule_eval):
 @pytest.mark.slow
 def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     sweep, _ = evaluated_sweep
-    text = build([sweep], tmp_path, "eval.json", rule_eval[0])
+    text = build([sweep], tmp_path, "eval.json", [rule_eval[0], rule_eval[0]])
     rows = [line for line in text.splitlines() if line.startswith("| ")]
     configs = [row.split(" | ")[0].strip("| ") for row in rows]
     assert configs[:4] == ["config", "baseline", "soft", "hard"] and "rule (reference, 8 episodes)" in configs
     tests = [row for row in rows if row.startswith("| env return | ") or row.startswith("| collisions / 100 km | ")]
     assert len(tests) == 2 * 2  # soft and hard against the baseline, two of the five metrics
     assert (tmp_path / "frontier.png").stat().st_size > 10_000 and (tmp_path / "frontier.md").read_text() == text
+    rule = json.loads(rule_eval[0].read_text())["metrics"]
+    line = f"- reference rule (8 episodes, eval seed 12345): env return {rule['env_return']['mean']:.1f}, "
+    assert text.count(line) == 2 and "![learning curves](learning.png)" in text  # a line per reference
+    assert (tmp_path / "learning.png").stat().st_size > 10_000
 
 
 def test_configs_of_one_variant_are_told_apart_by_the_keys_they_differ_in(tmp_path):
@@ -88,7 +92,7 @@ def test_a_constant_meta_action_behind_the_shield_is_a_reference(tmp_path, capsy
         [str(tmp_path / "alone"), "--rule", "--constant", "slower", "--episodes", "6", "--num-envs", "3"]
     )
     assert alone["variant"] == "slower" and alone.get("shielded_share") is None
-    rows = table({}, "eval.json", json.loads((tmp_path / "eval.json").read_text()))
+    rows = table({}, "eval.json", [json.loads((tmp_path / "eval.json").read_text())])
     assert any(row.startswith("| slower + shield (reference, 6 episodes) | - | ") for row in rows)
     with pytest.raises(SystemExit) as info:
         evaluate([str(tmp_path), "--constant", "slower"])

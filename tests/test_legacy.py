@@ -67,7 +67,8 @@ def test_a_killed_run_resumes_to_the_rows_the_old_code_wrote(legacy):
     expected = json.loads((LEGACY / "lagrangian_shield_killed.resumed.json").read_text())
     scalars = run / "csv" / "scalars"
     written = {str(p.relative_to(scalars).with_suffix("")): p for p in scalars.rglob("*.csv")}
-    assert sorted(tag for tag in written if not tag.startswith("perf/")) == sorted(expected)
+    new = {"train/collisions_per_100km"}  # logged since; the old code wrote no such file
+    assert sorted(tag for tag in written if not tag.startswith("perf/") and tag not in new) == sorted(expected)
     for tag, rows in expected.items():
         assert [line.rstrip("\n") for _, line in whole_rows(written[tag])] == rows, tag
     assert load_checkpoint(run / "checkpoint.pt")["complete"]

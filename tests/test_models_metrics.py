@@ -10,14 +10,16 @@ from torch import nn
 from safedrive.agents.models import make_actor, make_critic
 from safedrive.training.metrics import batch_metrics
 
+TABLE_1 = {"name": "mlp", "hidden_sizes": [128, 64], "activation": "relu"}
+
 
 def linear_shapes(module: nn.Module) -> list[tuple[int, int]]:
     return [(m.in_features, m.out_features) for m in module.modules() if isinstance(m, nn.Linear)]
 
 
 def test_separate_mlps_128_64_relu_and_a_categorical_policy():
-    actor = make_actor(70, 5, [128, 64], "relu")
-    critic = make_critic(70, [128, 64], "relu")
+    actor = make_actor(70, 5, TABLE_1)
+    critic = make_critic(70, TABLE_1)
     assert linear_shapes(actor) == [(70, 128), (128, 64), (64, 5)]
     assert linear_shapes(critic) == [(70, 128), (128, 64), (64, 1)]
     assert any(isinstance(m, nn.ReLU) for m in actor.modules())
@@ -46,6 +48,7 @@ def test_batch_metrics_by_hand():
                     "step_count": col(1, 2, 2, 1),
                     "episode_collision": col(0, 0, 1, 0),
                     "episode_deviation": col(0, 1, 1, 0),
+                    "episode_speed": col(20.0, 42.0, 48.0, 26.0),
                 },
                 [4],
             )
@@ -62,6 +65,7 @@ def test_batch_metrics_by_hand():
     assert m["train/episode_length"] == pytest.approx(2.0)
     assert m["train/collisions_per_episode"] == pytest.approx(0.5)
     assert m["train/deviations_per_episode"] == pytest.approx(1.0)
+    assert m["train/collisions_per_100km"] == pytest.approx(1 / (42.0 + 48.0) * 1e5)  # 1 crash in 90 m
 
 
 def test_batch_metrics_leave_out_episode_means_when_no_episode_ended():
@@ -94,7 +98,7 @@ def test_running_norm_matches_the_pooled_moments_and_travels_with_the_policy():
     pooled = torch.cat([first, second])
     torch.testing.assert_close(norm.mean, pooled.mean(0))
     torch.testing.assert_close(norm.var, pooled.var(0, unbiased=False))
-    actor = make_actor(70, 5, [16], "relu", obs_norm=True)
+    actor = make_actor(70, 5, {"hidden_sizes": [16], "activation": "relu", "obs_norm": True})
     [inside] = norms(actor)
     inside.update(pooled)
     state = {

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -9,9 +10,10 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
+from safedrive.analysis.learning import curve_matrix, trailing_mean
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.plots import band
-from safedrive.report import Cutoff, Run, curve_matrix, final_table, main, stable_lengths, trailing_mean, training_table
+from safedrive.report import Cutoff, Run, final_table, main, stable_lengths, training_table
 
 FIGURES = {
     "fig1_baseline.png": (400, 1100),
@@ -25,8 +27,23 @@ FIGURES = {
 @pytest.mark.slow
 def test_report_writes_decodable_figures_and_the_final_table(evaluated_sweep, tmp_path, capsys):
     sweep, _ = evaluated_sweep
-    main([str(sweep), "--out", str(tmp_path / "report"), "--smooth", "1", "--eval-file", "eval.json"])
-    for name, size in FIGURES.items():
+    reference = tmp_path / "slower_shield.json"  # the fields of an evaluate --rule result that the curves read
+    metrics = {"env_return": {"mean": 71.0}, "collisions_per_100km": {"mean": 10.3}}
+    reference.write_text(
+        json.dumps({"variant": "slower + shield", "episodes": 1000, "eval_seed": 1, "metrics": metrics})
+    )
+    out = [
+        "--out",
+        str(tmp_path / "report"),
+        "--smooth",
+        "1",
+        "--eval-file",
+        "eval.json",
+        "--reference",
+        str(reference),
+    ]
+    main([str(sweep), *out])
+    for name, size in (FIGURES | {"learning.png": (400, 1100)}).items():
         image = imageio.imread(tmp_path / "report" / name)
         assert image.shape[:2] == size, name
         pixels = image[..., :3].reshape(-1, 3)
@@ -34,6 +51,8 @@ def test_report_writes_decodable_figures_and_the_final_table(evaluated_sweep, tm
     text = (tmp_path / "report" / "report.md").read_text()
     assert capsys.readouterr().out.strip() == text.strip()
     assert "| PPO-Baseline | 1, 2 | 2 |" in text
+    line = "- reference slower + shield (1000 episodes, eval seed 1): env return 71.0, 10.3 collisions per 100 km"
+    assert line in text.splitlines() and "![learning curves](learning.png)" in text
     for name in FIGURES:
         assert f"({name})" in text
     table = [line for line in text.splitlines() if line.startswith("| ") and "[" in line and "`" not in line]

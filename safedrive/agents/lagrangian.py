@@ -3,7 +3,7 @@
 The variant (``conf/variant/lagrangian.yaml``) adds a per-step ``cost`` (:class:`transforms.SafetyCost`)
 and its per-episode sum ``episode_cost`` to the env; this agent then:
 
-- learns a cost critic ``V_c`` (the value critic's MLP shape) on ``cost``, with its own GAE
+- learns a cost critic ``V_c`` (the value critic's shape) on ``cost``, with its own GAE
   (``cost_gamma``, ``cost_lambda``), its loss ``loss_cost_critic`` added with ``ppo.critic_coeff``;
 - trains the policy with TorchRL's ``ClipPPOLoss`` on ``A = (A_r - lambda * A_c) / (1 + lambda)``, where
   ``A_r`` is normalised over the batch and ``A_c`` only centred (ClipPPOLoss's own normalisation is off);
@@ -18,11 +18,10 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.objectives.value import GAE
 
 from safedrive.agents.models import make_critic
 from safedrive.agents.multiplier import Lagrange
-from safedrive.agents.ppo import PPOAgent, adam, ppo_update
+from safedrive.agents.ppo import PPOAgent, adam, gae, ppo_update
 from transforms._args import NON_NEGATIVE, UNIT_OPEN_LOW, ArgumentError, check
 
 
@@ -50,12 +49,8 @@ class LagrangianAgent(PPOAgent):
     def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
         super().build(obs_dim, n_actions, ppo, model, device)
         self.loss_module.normalize_advantage = False  # A_r is normalised here, before the costs are mixed in
-        self.cost_critic = make_critic(obs_dim, model.hidden_sizes, model.activation, "cost_value", model.obs_norm).to(
-            device
-        )
-        self.cost_advantage = GAE(
-            gamma=self.cost_gamma, lmbda=self.cost_lambda, value_network=self.cost_critic, average_gae=False
-        )
+        self.cost_critic = make_critic(obs_dim, model, "cost_value").to(device)
+        self.cost_advantage = gae(self.cost_gamma, self.cost_lambda, self.cost_critic, model)
         self.cost_advantage.set_keys(
             reward="cost", advantage="cost_advantage", value_target="cost_value_target", value="cost_value"
         )

@@ -1,13 +1,26 @@
-"""Policy and value networks: separate MLPs, a categorical policy over the meta-actions."""
+"""Policy and value networks over the flat Kinematics observation, and a categorical policy over the meta-actions.
+
+``model.name`` picks the encoder (``conf/model/``):
+
+- ``mlp``: an MLP on the flat observation (paper Table 1: 128 then 64 units, ReLU);
+- ``attention``: :class:`EgoAttention`, a per-vehicle embedding and multi-head attention with the ego as the query
+  (Leurent and Mercat 2019), then an MLP head.
+
+The actor and the critic are separate networks of the same shape.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
+
+from safedrive.config.saved import OLD_MODEL
+from safedrive.envs.highway import FEATURES
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 
@@ -17,7 +30,8 @@ class RunningNorm(nn.Module):
 
     The statistics are buffers, so they travel in the network's ``state_dict`` (the checkpoint) and the
     evaluation sees what training saw. ``update`` merges a batch's moments into the running ones (Chan et
-    al.'s parallel formula); the forward pass uses the statistics as they are.
+    al.'s parallel formula); the forward pass uses the statistics as they are. A batch whose last dimension is a
+    multiple of ``dim`` is read as rows of ``dim`` (the per-vehicle rows of :class:`EgoAttention`).
 
     Examples:
         >>> norm = RunningNorm(2)
@@ -37,7 +51,7 @@ class RunningNorm(nn.Module):
 
     @torch.no_grad()
     def update(self, x: torch.Tensor) -> None:
-        x = x.reshape(-1, x.shape[-1]).to(self.mean.dtype)
+        x = x.reshape(-1, self.mean.shape[0]).to(self.mean.dtype)
         n, mean, var = x.shape[0], x.mean(0), x.var(0, unbiased=False)
         total = self.count + n
         delta = mean - self.mean
@@ -50,11 +64,92 @@ class RunningNorm(nn.Module):
         return ((x - self.mean) / (self.var + self.eps).sqrt()).clamp(-self.clip, self.clip)
 
 
-def _mlp(obs_dim: int, out: int, hidden_sizes: Sequence[int], activation: str, obs_norm: bool) -> nn.Module:
-    net = MLP(
-        in_features=obs_dim, out_features=out, num_cells=list(hidden_sizes), activation_class=ACTIVATIONS[activation]
-    )
-    return nn.Sequential(RunningNorm(obs_dim), net) if obs_norm else net
+class EgoAttention(nn.Module):
+    """Ego-attention over the vehicle rows of a flat Kinematics observation (Leurent and Mercat 2019).
+
+    Each row (``presence, x, y, vx, vy, cos_h, sin_h``; the ego first) is embedded by one shared MLP. Then
+    ``depth`` layers of :class:`torch.nn.MultiheadAttention` let the ego's embedding, as the query, attend over
+    every present vehicle's (a key padding mask from the presence feature hides the absent rows), each added
+    to the query as a residual. An MLP head maps the result to ``out`` values. The output does not depend on
+    the absent rows, nor on the order of the other vehicles.
+
+    Args:
+        n_features: features per vehicle (the flat observation is ``vehicles * n_features`` long).
+        out: the output width (the number of actions; 1 for a critic).
+        embed_sizes: the embedding MLP's widths; the last is the attention's width.
+        heads: attention heads (a divisor of the last embedding width).
+        depth: attention layers.
+        hidden_sizes: the head MLP's hidden widths.
+        activation: ``relu``, ``tanh`` or ``elu``.
+        obs_norm: standardise each feature by running statistics over all present and absent rows.
+
+    Examples:
+        >>> net = EgoAttention(7, 5, embed_sizes=[16], heads=2, depth=1, hidden_sizes=[16], activation="relu")
+        >>> obs = torch.zeros(3, 7)
+        >>> obs[0, 0] = obs[1, 0] = 1.0  # the ego and one other vehicle; the third row is absent
+        >>> filled = obs.clone()
+        >>> filled[2, 1:] = 0.7  # absent rows may hold anything
+        >>> torch.allclose(net(obs.flatten()), net(filled.flatten()))
+        True
+    """
+
+    def __init__(
+        self,
+        n_features: int,
+        out: int,
+        embed_sizes: Sequence[int],
+        heads: int,
+        depth: int,
+        hidden_sizes: Sequence[int],
+        activation: str,
+        obs_norm: bool = False,
+    ) -> None:
+        super().__init__()
+        self.n_features = n_features
+        width, act = embed_sizes[-1], ACTIVATIONS[activation]
+        self.norm = RunningNorm(n_features) if obs_norm else None
+        self.embed = MLP(
+            in_features=n_features,
+            out_features=width,
+            num_cells=list(embed_sizes[:-1]),
+            activation_class=act,
+            activate_last_layer=True,
+        )
+        self.attention = nn.ModuleList(nn.MultiheadAttention(width, heads, batch_first=True) for _ in range(depth))
+        self.head = MLP(in_features=width, out_features=out, num_cells=list(hidden_sizes), activation_class=act)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        batch = observation.shape[:-1]
+        rows = observation.reshape(-1, observation.shape[-1] // self.n_features, self.n_features)
+        absent = rows[..., 0] < 0.5
+        absent[:, 0] = False  # the ego is always a key, so no row of the softmax is empty
+        if self.norm is not None:
+            rows = self.norm(rows)
+        keys = self.embed(rows)
+        query = keys[:, :1]
+        for layer in self.attention:
+            attended, _ = layer(query, keys, keys, key_padding_mask=absent, need_weights=False)
+            query = query + attended
+        return self.head(query.squeeze(1)).reshape(*batch, -1)
+
+
+def model_keys(model: Any) -> dict[str, Any]:
+    """A model config (the schema's dataclass or a saved mapping) as a plain dict, the MLP's keys filled in."""
+    keys = dict(model) if isinstance(model, Mapping) else dict(vars(model))
+    return {**OLD_MODEL, "obs_norm": False, **keys}
+
+
+def network(obs_dim: int, out: int, model: Any) -> nn.Module:
+    """The ``model`` config's encoder from a flat observation of ``obs_dim`` values to ``out`` values."""
+    keys = model_keys(model)
+    act = ACTIVATIONS[keys["activation"]]
+    if keys["name"] == "attention":
+        return EgoAttention(
+            len(FEATURES), out, keys["embed_sizes"], keys["heads"], keys["depth"], keys["hidden_sizes"],
+            keys["activation"], keys["obs_norm"],
+        )  # fmt: skip
+    net = MLP(in_features=obs_dim, out_features=out, num_cells=list(keys["hidden_sizes"]), activation_class=act)
+    return nn.Sequential(RunningNorm(obs_dim), net) if keys["obs_norm"] else net
 
 
 def norms(*modules: nn.Module) -> list[RunningNorm]:
@@ -62,22 +157,16 @@ def norms(*modules: nn.Module) -> list[RunningNorm]:
     return [layer for module in modules for layer in module.modules() if isinstance(layer, RunningNorm)]
 
 
-def make_actor(
-    obs_dim: int, n_actions: int, hidden_sizes: Sequence[int], activation: str, obs_norm: bool = False
-) -> ProbabilisticActor:
-    """A categorical policy: observation (standardised if ``obs_norm``) -> logits -> an action index."""
-    net = _mlp(obs_dim, n_actions, hidden_sizes, activation, obs_norm)
+def make_actor(obs_dim: int, n_actions: int, model: Any) -> ProbabilisticActor:
+    """A categorical policy: observation -> the ``model`` config's network -> logits -> an action index."""
     return ProbabilisticActor(
-        TensorDictModule(net, in_keys=["observation"], out_keys=["logits"]),
+        TensorDictModule(network(obs_dim, n_actions, model), in_keys=["observation"], out_keys=["logits"]),
         in_keys=["logits"],
         distribution_class=torch.distributions.Categorical,
         return_log_prob=True,
     )
 
 
-def make_critic(
-    obs_dim: int, hidden_sizes: Sequence[int], activation: str, out_key: str = "state_value", obs_norm: bool = False
-) -> ValueOperator:
+def make_critic(obs_dim: int, model: Any, out_key: str = "state_value") -> ValueOperator:
     """A state-value network: observation -> ``out_key`` (``state_value``; the cost critic: ``cost_value``)."""
-    net = _mlp(obs_dim, 1, hidden_sizes, activation, obs_norm)
-    return ValueOperator(net, in_keys=["observation"], out_keys=[out_key])
+    return ValueOperator(network(obs_dim, 1, model), in_keys=["observation"], out_keys=[out_key])

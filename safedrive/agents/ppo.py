@@ -16,7 +16,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from safedrive.agents.guards import check_finite, check_loss, compute_losses
-from safedrive.agents.models import make_actor, make_critic, norms
+from safedrive.agents.models import make_actor, make_critic, model_keys, norms
 from safedrive.analysis.metric_names import LOSS_METRICS
 
 # What ClipPPOLoss and a cost critic read from a minibatch; the batch's other entries are not indexed.
@@ -28,6 +28,9 @@ LOSS_INPUTS = (
     "value_target",
     "state_value",
     "cost_value_target",
+    "teacher_action",
+    "shield_target",
+    "shielded_step",
 )
 
 
@@ -96,6 +99,13 @@ def ppo_update(
     return means
 
 
+def gae(gamma: float, lmbda: float, critic: Any, model: Any) -> GAE:
+    """TorchRL's GAE with ``critic``. For an attention model it calls the critic on the steps and on the next
+    steps one after the other: under ``vmap`` (the default), CPU attention falls back to a slow loop."""
+    attention = model_keys(model)["name"] == "attention"
+    return GAE(gamma=gamma, lmbda=lmbda, value_network=critic, average_gae=False, deactivate_vmap=attention)
+
+
 def ppo_loss(actor: Any, critic: Any, ppo: Any) -> ClipPPOLoss:
     """TorchRL's ``ClipPPOLoss`` with the ``ppo`` group's coefficients, set up for the update loop above."""
     loss = ClipPPOLoss(
@@ -119,13 +129,18 @@ class PPOAgent:
     def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
         """Makes the policy, the critic, GAE, the loss and the optimiser."""
         self.ppo = ppo
-        self.actor = make_actor(obs_dim, n_actions, model.hidden_sizes, model.activation, model.obs_norm).to(device)
-        self.critic = make_critic(obs_dim, model.hidden_sizes, model.activation, obs_norm=model.obs_norm).to(device)
-        self.advantage = GAE(gamma=ppo.gamma, lmbda=ppo.gae_lambda, value_network=self.critic, average_gae=False)
+        self.actor = make_actor(obs_dim, n_actions, model).to(device)
+        self.critic = make_critic(obs_dim, model).to(device)
+        self.advantage = gae(ppo.gamma, ppo.gae_lambda, self.critic, model)
         self.loss_module = ppo_loss(self.actor, self.critic, ppo)
         if ppo.compile:
             self.loss_module.compile()  # in place: compiled on its first call, the same module otherwise
         self.optimizer = adam(self.loss_module.parameters(), ppo.lr)
+
+    @property
+    def collector_policy(self) -> Any:
+        """What the collector runs: the actor (an agent that steers the collection otherwise says so here)."""
+        return self.actor
 
     @property
     def modules(self) -> dict[str, Any]:

@@ -19,6 +19,9 @@ from safedrive.config import variants
 DPI = 100
 CURVE_SIZE = (11.0, 4.0)  # inches: 1100 x 400 pixels
 SINGLE_SIZE = (7.0, 4.5)  # 700 x 450 pixels
+# The training metric of each panel of :func:`learning_figure` -> the evaluation metric of its reference lines.
+LEARNING_METRICS = {"train/env_return": "env_return", "train/collisions_per_100km": "collisions_per_100km"}
+REFERENCE_COLOURS = ["black", "#7f7f7f", "#bcbd22"]
 EXTRA = ["#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
 
 
@@ -122,9 +125,10 @@ def frontier_figure(
     path: Path,
     points: Mapping[str, Sequence[Sequence[float]]],
     variants_of: Mapping[str, str],
-    reference: Mapping | None = None,
+    references: Sequence[Mapping] = (),
 ) -> None:
-    """Env return against collisions per 100 km: each run, and each config's mean with 95% t intervals."""
+    """Env return against collisions per 100 km: each run, and each config's mean with 95% t intervals; each
+    reference policy with its interval over episodes."""
     fig, ax = plt.subplots(figsize=SINGLE_SIZE, dpi=DPI)
     order = list(dict.fromkeys(variants_of.values()))
     markers = "osD^vP*X"
@@ -145,7 +149,7 @@ def frontier_figure(
             capsize=3,
             label=f"{name} ({len(xy)} seeds)",
         )
-    if reference is not None:
+    for j, reference in enumerate(references):
         m = reference["metrics"]
         x, y = m["collisions_per_100km"], m["env_return"]
         ax.errorbar(
@@ -153,13 +157,44 @@ def frontier_figure(
             y["mean"],
             xerr=[[x["mean"] - x["low"]], [x["high"] - x["mean"]]],
             yerr=[[y["mean"] - y["low"]], [y["high"] - y["mean"]]],
-            color="black",
+            color=REFERENCE_COLOURS[j % len(REFERENCE_COLOURS)],
             marker="*",
             markersize=11,
             capsize=3,
             label=f"{reference['variant']} reference ({reference['episodes']} episodes)",
         )
     _finish(fig, ax, path, "collisions per 100 km (lower is safer)", "env return per episode")
+
+
+def learning_figure(
+    path: Path,
+    curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
+    variants_of: Mapping[str, str],
+    references: Sequence[Mapping] = (),
+) -> None:
+    """Env return and collisions per 100 km against frames, per config (the mean over seeds, a 95% band), with
+    each reference policy's evaluated mean as a horizontal line."""
+    fig, axes = plt.subplots(1, 2, figsize=CURVE_SIZE, dpi=DPI)
+    order = list(dict.fromkeys(variants_of.values()))
+    for i, (name, metrics) in enumerate(curves.items()):
+        for ax, metric in zip(axes, LEARNING_METRICS, strict=True):
+            frames, matrix = metrics[metric]
+            style = "-:--"[i % 3]
+            _curve(ax, frames, matrix, colour(variants_of[name], order), f"{name} ({matrix.shape[1]} seeds)", style)
+    for j, reference in enumerate(references):
+        for ax, metric in zip(axes, LEARNING_METRICS.values(), strict=True):
+            value = reference["metrics"][metric]["mean"]
+            label = f"{reference['variant']} ({reference['episodes']} episodes): {value:.3g}"
+            ax.axhline(value, color=REFERENCE_COLOURS[j % len(REFERENCE_COLOURS)], linestyle="--", label=label)
+    for ax, ylabel in zip(axes, ("env return per episode", "collisions per 100 km"), strict=True):
+        ax.set_xlabel("frames")
+        ax.set_ylabel(ylabel)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_title("training episodes (the stochastic policy); lines: evaluated references", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def lambda_figure(

@@ -1,11 +1,14 @@
 """A run's saved config (``config.yaml``, and the copy in its checkpoint), read back as today's safedrive reads it.
 
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
-old module paths. :func:`upgrade` maps those ``_target_`` paths to today's, so that old runs still evaluate,
-resume and report; every reader of a saved config goes through it.
+old module paths, and runs written before ``model.name`` have a model node of the MLP's keys only. :func:`upgrade`
+maps those ``_target_`` paths to today's and fills in the MLP's model keys, so that old runs still evaluate, resume
+and report; every reader of a saved config goes through it.
 
 >>> upgrade({"variant": {"agent": {"_target_": "safedrive.lagrangian.LagrangianAgent", "cost_limit": 0.1}}})
 {'variant': {'agent': {'_target_': 'safedrive.agents.lagrangian.LagrangianAgent', 'cost_limit': 0.1}}}
+>>> upgrade({"model": {"hidden_sizes": [128, 64], "activation": "relu", "obs_norm": False}})["model"]["name"]
+'mlp'
 >>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
 {'ppo.lr': 0.001, 'ppo.gamma': 0.98, 'seed': 1}
 """
@@ -25,13 +28,24 @@ MOVED = {
     "safedrive.rule.": "safedrive.policies.rule.",
 }
 
+# The keys a model node gained with ``model.name``, as an MLP (every model before them) has them.
+OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 
-def upgrade(node: Any) -> Any:
-    """A plain config (nested dicts and lists) with every moved ``_target_`` path replaced by today's."""
+
+def upgrade(config: Any) -> Any:
+    """A plain saved config (nested dicts and lists) with every moved ``_target_`` path replaced by today's, and
+    a model node that predates ``model.name`` completed with the MLP's keys."""
+    config = _targets(config)
+    if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping) and "name" not in config["model"]:
+        config = {**config, "model": {**config["model"], **OLD_MODEL}}
+    return config
+
+
+def _targets(node: Any) -> Any:
     if isinstance(node, Mapping):
-        return {key: _moved(value) if key == "_target_" else upgrade(value) for key, value in node.items()}
+        return {key: _moved(value) if key == "_target_" else _targets(value) for key, value in node.items()}
     if isinstance(node, list):
-        return [upgrade(item) for item in node]
+        return [_targets(item) for item in node]
     return node
 
 

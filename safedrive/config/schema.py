@@ -32,6 +32,7 @@ from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT,
 
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these
+ENCODERS = ("mlp", "attention")  # model.name: safedrive.agents.models.network
 WIDTH = Number(1, 65_536, integer=True)
 DIRECTIONS = ("maximize", "minimize")
 SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; a resumed run reseeds with seed + frames (+ env index)
@@ -126,15 +127,34 @@ class PPOConfig:
 
 @dataclass
 class ModelConfig:
+    name: str = MISSING
     hidden_sizes: list[int] = MISSING
     activation: str = MISSING
     obs_norm: bool = MISSING
+    # model=attention only (an MLP leaves them empty and 0): the per-vehicle embedding, heads and layers
+    embed_sizes: list[int] = field(default_factory=list)
+    heads: int = 0
+    depth: int = 0
 
     def __post_init__(self) -> None:
-        check_table(self, "model", {"activation": OneOf(ACTIVATIONS)})
-        require(len(self.hidden_sizes) >= 1, "model.hidden_sizes", self.hidden_sizes, "one or more layer widths")
-        for i, width in enumerate(self.hidden_sizes):
-            require(WIDTH.allows(width), f"model.hidden_sizes[{i}]", width, WIDTH.describe())
+        check_table(self, "model", {"name": OneOf(ENCODERS), "activation": OneOf(ACTIVATIONS)})
+        widths(self.hidden_sizes, "model.hidden_sizes")
+        if self.name == "mlp":
+            for key, unused in (("embed_sizes", []), ("heads", 0), ("depth", 0)):
+                value = getattr(self, key)
+                require(value == unused, f"model.{key}", value, f"{unused} with model.name=mlp (an attention key)")
+            return
+        widths(self.embed_sizes, "model.embed_sizes")
+        check_table(self, "model", {"heads": POSITIVE_INT, "depth": POSITIVE_INT})
+        width = self.embed_sizes[-1]
+        require(width % self.heads == 0, "model.heads", self.heads, f"a divisor of model.embed_sizes[-1]={width}")
+
+
+def widths(sizes: list[int], key: str) -> None:
+    """``sizes`` is one or more layer widths."""
+    require(len(sizes) >= 1, key, sizes, "one or more layer widths")
+    for i, width in enumerate(sizes):
+        require(WIDTH.allows(width), f"{key}[{i}]", width, WIDTH.describe())
 
 
 @dataclass

@@ -16,7 +16,7 @@ from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
-from safedrive.agents.models import make_actor
+from safedrive.agents.models import make_actor, model_keys
 from safedrive.config.errors import ConfigError
 from safedrive.envs.highway import N_ACTIONS
 from safedrive.training.checkpoint import load_checkpoint
@@ -61,8 +61,7 @@ def load_policy(checkpoint: Path) -> TrainedPolicy:
 
 def load_actor(state: dict[str, Any], obs_dim: int, n_actions: int) -> ProbabilisticActor:
     """The checkpoint's policy, rebuilt from its model config for an env of ``obs_dim`` / ``n_actions``."""
-    model = state["config"]["model"]
-    actor = make_actor(obs_dim, n_actions, model["hidden_sizes"], model["activation"], model.get("obs_norm", False))
+    actor = make_actor(obs_dim, n_actions, state["config"]["model"])
     try:
         actor.load_state_dict(state["policy"])
     except RuntimeError as error:
@@ -74,6 +73,10 @@ def load_actor(state: dict[str, Any], obs_dim: int, n_actions: int) -> Probabili
 
 
 def policy_shape(state: dict[str, Any]) -> tuple[int, int]:
-    """(observation size, number of actions) of a checkpoint's policy, read from its first and last layers."""
+    """(observation size, number of actions) of a checkpoint's policy: an MLP's from its first and last layers;
+    an attention encoder's (which embeds each vehicle row alone) from the env config it was trained on."""
     weights = [value for key, value in state["policy"].items() if key.endswith("weight")]
-    return weights[0].shape[1], weights[-1].shape[0]
+    if model_keys(state["config"]["model"])["name"] == "mlp":
+        return weights[0].shape[1], weights[-1].shape[0]
+    observation = state["config"]["env"]["config"]["observation"]
+    return observation["vehicles_count"] * len(observation["features"]), weights[-1].shape[0]

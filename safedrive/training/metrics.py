@@ -10,7 +10,8 @@ from safedrive.analysis.metric_names import EPISODE_METRICS
 
 def batch_metrics(data: TensorDictBase) -> dict[str, float]:
     """Step means over the batch (with a shield: ``train/shielded``, the share of steps it replaced the
-    action); episode means over the episodes that ended in it (none: left out)."""
+    action); episode means over the episodes that ended in it (none: left out), and their collisions per 100 km
+    (all their collisions over all their distance, as the evaluation counts them)."""
     step = data["next"]
     done = step["done"].squeeze(-1)
     stats = {
@@ -25,4 +26,7 @@ def batch_metrics(data: TensorDictBase) -> dict[str, float]:
     if done.any():
         for name, key in EPISODE_METRICS.items():
             stats[name] = step[key][done].to(torch.float32).mean()
+        distance = step["episode_speed"][done].sum()  # metres: one policy step per second
+        collisions = step["episode_collision"][done].sum().to(torch.float32)
+        stats["train/collisions_per_100km"] = collisions / distance.clamp_min(1e-6) * 1e5
     return {name: float(value) for name, value in stats.items()}

@@ -190,7 +190,7 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
         log.info("resuming %s from %d frames", run_dir, frames)
 
     # Collector, loggers (CSV and offline wandb in the run directory) and the recorder between them.
-    collector = make_collector(env_fn, agent.actor, run, device, frames)
+    collector = make_collector(env_fn, agent.collector_policy, run, device, frames)
     run_name = f"{run.variant.name}_seed{run.seed}"
     logger = make_logger(config["logger"], run_dir, run_name, config)
     if history:

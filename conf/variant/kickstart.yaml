@@ -1,0 +1,21 @@
+# PPO-Kickstart (Schmitt et al. 2018): a warm start on a teacher (behaviour cloning of the actor on the teacher's
+# states, value regression of the critic on the teacher's returns), then PPO with a teacher term
+# KL(teacher || policy) whose weight decays to 0. The network alone is deployed and evaluated.
+name: kickstart
+title: PPO-Kickstart
+colour: "#17becf"
+order: 6
+agent:
+  _target_: safedrive.agents.kickstart.KickstartAgent
+  warmup_frames: 50000       # the teacher drives the collector for these frames
+  kl_coeff: 1.0              # the teacher term's weight when PPO starts
+  kl_decay_frames: 100000    # ... falling linearly to 0 over these frames
+  balance: false             # weight the teacher's actions by the inverse of their share of each batch
+  teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield
+    _target_: safedrive.policies.teacher.Teacher
+    lanes_count: ${env.config.lanes_count}
+    constant: slower         # a meta-action (slower, idle, left, right, faster), or null for the rule
+    shield: true             # behind the time-to-collision shield
+    ttc: 8.0                 # s: the rule's and the shield's time-to-collision threshold
+    front_gap: 5.0           # m
+    rear_gap: 3.0            # m

@@ -1,0 +1,182 @@
+"""Teacher-guided PPO (kickstarting, Schmitt et al. 2018): a warm start on a teacher, then PPO with a decaying
+teacher term.
+
+The variant (``conf/variant/kickstart.yaml``) names a :class:`~safedrive.policies.teacher.Teacher`, any reference
+policy that ``safedrive.evaluate --rule`` runs. The agent then trains in two phases, counted in collected frames:
+
+- **warm start** (the first ``warmup_frames``): the teacher drives the collector. Each batch trains the actor by
+  behaviour cloning (cross-entropy toward the teacher's action) and the critic by regression on the GAE value
+  targets of the teacher's own rewards (``ppo.critic_coeff``), for ``ppo.num_epochs`` passes in minibatches;
+- **PPO** (the frames after): the actor drives, and TorchRL's ``ClipPPOLoss`` gains the term
+  ``w * KL(teacher || policy)``. The teacher is deterministic, so the KL is the cross-entropy
+  ``-log pi(a_teacher | s)`` on the states the policy visits. The weight ``w`` falls linearly from ``kl_coeff``
+  to 0 over ``kl_decay_frames``; at 0 the loss is plain PPO's.
+
+Every batch logs ``kickstart/kl_weight``, ``kickstart/agreement`` (the share of the batch's states where the
+policy's most likely action is the teacher's, before the update), ``kickstart/teacher_share`` (the share of its
+executed actions that are the teacher's: 1 in the warm start), ``kickstart/warm`` and ``loss/teacher`` (the
+cross-entropy, unweighted). What is deployed and evaluated is the actor alone.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from safedrive.agents.guards import check_loss
+from safedrive.agents.ppo import PPOAgent, minibatches, ppo_update
+from safedrive.policies.teacher import Teacher
+from transforms._args import NON_NEGATIVE, Check, check
+
+FRAMES = Check(lambda value: isinstance(value, int) and not isinstance(value, bool) and value >= 0, "an integer >= 0")
+
+
+class TeacherGate(TensorDictModuleBase):
+    """The collector's policy: the actor, with the teacher's action beside it (``teacher_action``), and in its
+    place while ``warm`` (a buffer, so that the collector's workers receive it with the weights)."""
+
+    def __init__(self, actor: Any, teacher: Teacher) -> None:
+        super().__init__()
+        self.actor, self.teacher = actor, teacher
+        self.in_keys, self.out_keys = actor.in_keys, [*actor.out_keys, "teacher_action"]
+        self.register_buffer("warm", torch.ones((), dtype=torch.bool))
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td = self.actor(td)
+        teacher_action = self.teacher(td["observation"]).to(td["action"].dtype)
+        td.set("teacher_action", teacher_action)
+        if self.warm:
+            logits = td["logits"]
+            td.set("action", teacher_action)
+            td.set("action_log_prob", torch.log_softmax(logits, -1).gather(-1, teacher_action[..., None])[..., 0])
+        return td
+
+
+class KickstartAgent(PPOAgent):
+    """PPO guided by a teacher.
+
+    Args:
+        teacher: the reference policy (a built :class:`~safedrive.policies.teacher.Teacher`).
+        warmup_frames: frames of the warm start (the teacher drives; behaviour cloning and value regression).
+        kl_coeff: the teacher term's weight when PPO starts, >= 0.
+        kl_decay_frames: frames over which the weight falls linearly to 0 after the warm start (0: no term).
+        balance: weight each teacher action's cross-entropy by the inverse of its share of the batch, so that a
+            rare action (the teacher's lane changes) counts as much as a common one (its braking).
+    """
+
+    def __init__(
+        self, teacher: Teacher, warmup_frames: int, kl_coeff: float, kl_decay_frames: int, balance: bool = False
+    ) -> None:
+        check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
+        check("balance", balance, Check(lambda value: isinstance(value, bool), "true or false"))
+        self.balance = balance
+        check("warmup_frames", warmup_frames, FRAMES)
+        check("kl_decay_frames", kl_decay_frames, FRAMES)
+        check("kl_coeff", kl_coeff, NON_NEGATIVE)
+        self.teacher, self.warmup_frames = teacher, warmup_frames
+        self.kl_coeff, self.kl_decay_frames = float(kl_coeff), kl_decay_frames
+        self.frames = 0  # collected and trained on so far
+        self.class_weights: torch.Tensor | None = None
+
+    def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
+        super().build(obs_dim, n_actions, ppo, model, device)
+        self.teacher = self.teacher.to(device)
+        self.gate = TeacherGate(self.actor, self.teacher).to(device)
+        self.gate.warm.fill_(self.warm)
+
+    @property
+    def collector_policy(self) -> Any:
+        return self.gate
+
+    @property
+    def warm(self) -> bool:
+        """Whether the next batch belongs to the warm start."""
+        return self.frames < self.warmup_frames
+
+    def kl_weight(self, frames: int) -> float:
+        """The teacher term's weight for a batch collected after ``frames`` frames: 0 in the warm start (its
+        losses are others), then ``kl_coeff`` falling linearly to 0 over ``kl_decay_frames``."""
+        if frames < self.warmup_frames or not self.kl_decay_frames:
+            return 0.0
+        return self.kl_coeff * max(0.0, 1.0 - (frames - self.warmup_frames) / self.kl_decay_frames)
+
+    def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:
+        """The cross-entropy of the policy toward the teacher's actions on ``batch``."""
+        logits = self.actor.module[0](batch.select("observation").clone())["logits"]
+        return nn.functional.cross_entropy(logits, batch["teacher_action"], weight=self.class_weights)
+
+    def set_class_weights(self, teacher_action: torch.Tensor, n_actions: int) -> None:
+        """With ``balance``: per action, the batch's size over (the actions it holds x that action's count); each
+        action present then weighs the same in total. Without: no weights."""
+        if not self.balance:
+            self.class_weights = None
+            return
+        counts = torch.bincount(teacher_action.reshape(-1), minlength=n_actions).to(torch.float32)
+        present = counts > 0
+        weights = torch.zeros(n_actions, device=counts.device)
+        weights[present] = counts.sum() / (present.sum() * counts[present])
+        self.class_weights = weights
+
+    def update(self, data: TensorDictBase) -> dict[str, float]:
+        """A warm-start update or a PPO update (with the teacher term while its weight is above 0)."""
+        with torch.no_grad():
+            logits = self.actor.module[0](data.select("observation").reshape(-1).clone())["logits"]
+            teacher_action = data["teacher_action"].reshape(-1)
+            agreement = (logits.argmax(-1) == teacher_action).float().mean()
+            driven = (data["action"].reshape(-1) == teacher_action).float().mean()
+        weight, warm = self.kl_weight(self.frames), self.warm
+        self.set_class_weights(data["teacher_action"], logits.shape[-1])
+        if warm:
+            metrics = self.warm_update(data)
+        else:
+            extra = None if weight == 0 else lambda batch: {"loss_teacher": weight * self.teacher_loss(batch)}
+            metrics = ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo, extra)
+            if extra is not None:
+                metrics["loss/teacher"] /= weight  # logged unweighted
+        self.update_norms(data)
+        self.frames += data.numel()
+        self.gate.warm.fill_(self.warm)
+        return metrics | {
+            "kickstart/kl_weight": weight,
+            "kickstart/agreement": float(agreement),
+            "kickstart/teacher_share": float(driven),
+            "kickstart/warm": float(warm),
+        }
+
+    def warm_update(self, data: TensorDictBase) -> dict[str, float]:
+        """Behaviour cloning of the actor and value regression of the critic, on a batch the teacher drove."""
+        with torch.no_grad():
+            flat = self.advantage(data).reshape(-1).select("observation", "teacher_action", "value_target")
+        teacher, critic = [], []
+        for _ in range(self.ppo.num_epochs):
+            for batch in minibatches(flat, self.ppo.minibatch_size):
+                clone = self.teacher_loss(batch)
+                value = self.critic(batch.select("observation").clone())["state_value"]
+                regression = (value - batch["value_target"]).pow(2).mean()
+                loss = clone + self.ppo.critic_coeff * regression
+                check_loss(loss, {"loss_teacher": clone, "loss_critic": regression})
+                self.optimizer.zero_grad()
+                loss.backward()
+                params = self.optimizer.param_groups[0]["params"]
+                torch.nn.utils.clip_grad_norm_(params, self.ppo.max_grad_norm, foreach=True)
+                self.optimizer.step()
+                teacher.append(clone.detach())
+                critic.append(regression.detach())
+        return {
+            "loss/teacher": float(torch.stack(teacher).mean()),
+            "loss/critic": float(torch.stack(critic).mean()),
+            "optim/lr": self.optimizer.param_groups[0]["lr"],
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        return {**super().state_dict(), "kickstart": {"frames": self.frames}}
+
+    def load_state_dict(self, state: Mapping[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.frames = int(state["kickstart"]["frames"])
+        self.gate.warm.fill_(self.warm)

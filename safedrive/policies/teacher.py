@@ -1,0 +1,68 @@
+"""A reference policy as a function of the observation: the teacher of teacher-guided PPO.
+
+It is any reference policy that ``safedrive.evaluate --rule`` runs: the hand-written rule, or a constant
+meta-action, either one behind the time-to-collision shield or not. Like the rule and the shield, it reads the
+flat normalised Kinematics observation alone, so it labels any state the learner visits.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from safedrive.envs.highway import META_ACTIONS
+from safedrive.policies.rule import RulePolicy, TTCShield
+from transforms._args import Check, OneOf, Optional, check
+
+__all__ = ["Teacher"]
+
+
+class Teacher(nn.Module):
+    """The rule (``constant=None``) or one meta-action throughout; behind the shield with ``shield=True``.
+
+    Args:
+        lanes_count: the road's number of lanes.
+        constant: a meta-action name (``slower``, ``idle``, ``left``, ``right``, ``faster``), or ``None`` for the
+            rule of :class:`~safedrive.policies.rule.RulePolicy`.
+        shield: put :class:`~safedrive.policies.rule.TTCShield` (its ``ttc``, ``front_gap`` and ``rear_gap``)
+            between the policy and the env. The rule already makes the shield's choices: the shield changes
+            nothing in front of it.
+        ttc: the rule's and the shield's time-to-collision threshold, in seconds.
+        front_gap: the bumper gap ahead, in metres, under which a lane is not clear.
+        rear_gap: ... and behind.
+
+    Examples:
+        >>> obs = torch.zeros(10, 7)
+        >>> obs[0] = torch.tensor([1.0, 0.5, 4 / 12, 25 / 80, 0.0, 1.0, 0.0])  # middle lane, 25 m/s
+        >>> teacher = Teacher(lanes_count=3, constant="slower", shield=True)
+        >>> teacher(obs.flatten()).item()  # an empty road: SLOWER, as asked
+        4
+        >>> obs[1] = torch.tensor([1.0, 30 / 200, 0.0, -10 / 80, 0.0, 1.0, 0.0])  # TTC 2.5 s ahead
+        >>> teacher(obs.flatten()).item()  # the shield overrules SLOWER: LANE_LEFT
+        0
+    """
+
+    def __init__(
+        self,
+        lanes_count: int,
+        constant: str | None = "slower",
+        shield: bool = True,
+        ttc: float = 8.0,
+        front_gap: float = 5.0,
+        rear_gap: float = 3.0,
+    ) -> None:
+        super().__init__()
+        check("constant", constant, Optional(OneOf(META_ACTIONS)))
+        check("shield", shield, Check(lambda value: isinstance(value, bool), "true or false"))
+        self.constant, self.shield = constant, shield
+        self.rule = (TTCShield if shield else RulePolicy)(lanes_count, ttc, front_gap, rear_gap)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        """The meta-action indices ``[...]`` (``torch.long``) for observations ``[..., 7 V]``."""
+        if self.constant is None:
+            return RulePolicy.forward(self.rule, observation)
+        action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
+        return self.rule(observation, action) if self.shield else action.to(observation.device)
+
+    def extra_repr(self) -> str:
+        return f"constant={self.constant}, shield={self.shield}"

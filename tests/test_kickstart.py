@@ -1,0 +1,150 @@
+"""Teacher-guided PPO: the KL weight's schedule by hand, a warm start that copies its teacher, plain PPO at weight
+0, the teacher term's metrics in the CSV, the collection switched on both backends, and a resume that keeps the
+schedule."""
+
+from __future__ import annotations
+
+import csv
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import FAST, TINY_ENVPOOL, TINY_PPO, compose_cfg, env_of
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+import safedrive.training.trainer
+from safedrive.agents.kickstart import KickstartAgent
+from safedrive.config.cli import check_command_line
+from safedrive.config.errors import ConfigError
+from safedrive.policies.reference import load_policy
+from safedrive.policies.teacher import Teacher
+from safedrive.training.checkpoint import load_checkpoint
+
+# 256 frames in batches of 64: two warm-start batches, then PPO with the weight 1.0, 0.5 (decay over 128 frames)
+KICKSTART = [
+    *TINY_ENVPOOL,
+    "variant=kickstart",
+    "ppo.total_frames=256",
+    "variant.agent.warmup_frames=128",
+    "variant.agent.kl_decay_frames=128",
+    "variant.agent.kl_coeff=1.0",
+    "logger=csv",
+]
+
+
+def scalars(run: Path, name: str) -> dict[int, float]:
+    with (run / "csv" / "scalars" / f"{name}.csv").open() as handle:
+        return {int(step): float(value) for step, value in csv.reader(handle)}
+
+
+@pytest.fixture(scope="module")
+def kickstart_run(tmp_path_factory) -> Path:
+    run = tmp_path_factory.mktemp("kickstart") / "run"
+    safedrive.training.trainer.train(compose_cfg(*KICKSTART), run)
+    return run
+
+
+def test_the_kl_weight_schedule_by_hand():
+    agent = KickstartAgent(Teacher(3), warmup_frames=1000, kl_coeff=2.0, kl_decay_frames=4000)
+    weights = [agent.kl_weight(frames) for frames in (0, 999, 1000, 2000, 3000, 4999, 5000, 9000)]
+    assert weights == pytest.approx([0.0, 0.0, 2.0, 1.5, 1.0, 2.0 * 1 / 4000, 0.0, 0.0])
+    assert KickstartAgent(Teacher(3), 1000, 2.0, 0).kl_weight(1000) == 0.0  # no decay frames: no term
+
+
+def test_balanced_class_weights_by_hand():
+    agent = KickstartAgent(Teacher(3), 0, 1.0, 0, balance=True)
+    agent.set_class_weights(torch.tensor([4, 4, 4, 0]), 5)  # SLOWER 3 times, LANE_LEFT once
+    torch.testing.assert_close(agent.class_weights, torch.tensor([4 / 2, 0.0, 0.0, 0.0, 4 / 6]))
+    plain = KickstartAgent(Teacher(3), 0, 1.0, 0)
+    plain.set_class_weights(torch.tensor([4, 4, 4, 0]), 5)
+    assert plain.class_weights is None
+
+
+def test_a_tiny_run_logs_the_schedule_and_the_teacher_term(kickstart_run):
+    assert scalars(kickstart_run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
+    assert scalars(kickstart_run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
+    share = scalars(kickstart_run, "kickstart/teacher_share")
+    assert share[64] == share[128] == 1.0  # the teacher drove the warm start
+    assert set(scalars(kickstart_run, "loss/teacher")) == {64, 128, 192, 256}
+    assert set(scalars(kickstart_run, "loss/objective")) == {192, 256}  # ClipPPOLoss after the warm start only
+    state = load_checkpoint(kickstart_run / "checkpoint.pt")
+    assert state["kickstart"] == {"frames": 256} and not any("teacher" in key for key in state["policy"])
+
+
+def test_a_warm_start_copies_its_teacher(tmp_path):
+    """Eight warm-start batches on the default teacher (constant SLOWER behind the shield), then the deployed policy
+    alone on fresh states that the teacher drives to: it agrees with the teacher, where the untrained one did not.
+
+    The teacher brakes on most states and changes lanes on a few; how well a policy learns those few is measured in
+    docs/safety/driver.md, not here."""
+    run = tmp_path / "run"
+    cfg = compose_cfg(*KICKSTART, "ppo.total_frames=512", "variant.agent.warmup_frames=512")
+    safedrive.training.trainer.train(cfg, run)
+    agreement = scalars(run, "kickstart/agreement")  # each measured before the update on that batch's states
+    assert agreement[64] < 0.5 and agreement[512] >= 0.9, agreement
+    teacher = Teacher(3, constant="slower", shield=True)
+    env = env_of(cfg, seed=999)
+    states = env.rollout(50, TensorDictModule(teacher, ["observation"], ["action"]), break_when_any_done=False)
+    observation = states["observation"].reshape(-1, 70)
+    actions = load_policy(run / "checkpoint.pt")(TensorDict({"observation": observation}, [len(observation)]))
+    env.close()
+    assert (actions["action"] == teacher(observation)).float().mean() >= 0.9
+
+
+def test_weight_zero_is_plain_ppo(tmp_path):
+    """No warm start and kl_coeff 0: the same losses and returns as PPO-Baseline, row for row."""
+    tiny = [*TINY_ENVPOOL, "ppo.total_frames=192", "logger=csv", "seed=3"]
+    safedrive.training.trainer.train(compose_cfg(*tiny), tmp_path / "ppo")
+    zero = ["variant=kickstart", "variant.agent.warmup_frames=0", "variant.agent.kl_coeff=0"]
+    safedrive.training.trainer.train(compose_cfg(*tiny, *zero), tmp_path / "kick")
+    for name in ("loss/objective", "loss/critic", "train/reward", "train/env_reward"):
+        assert scalars(tmp_path / "kick", name) == scalars(tmp_path / "ppo", name), name
+    assert not (tmp_path / "kick" / "csv" / "scalars" / "loss" / "teacher.csv").exists()
+
+
+def test_resume_restores_the_schedule(kickstart_run, tmp_path):
+    """The run above cut back to its checkpoint at 128 frames (the end of the warm start), then resumed."""
+    run = shutil.copytree(kickstart_run, tmp_path / "run")
+    state = load_checkpoint(run / "checkpoint.pt")
+    state |= {"frames": 128, "complete": False, "history": [row for row in state["history"] if row[0] <= 128]}
+    state["kickstart"]["frames"] = 128
+    torch.save(state, run / "checkpoint.pt")
+    safedrive.training.trainer.train(OmegaConf.load(run / "config.yaml"), run)
+    assert scalars(run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
+    assert scalars(run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
+
+
+@pytest.mark.slow
+def test_the_gym_backends_workers_hand_over_from_the_teacher(tmp_path):
+    """Under the gym backend the collector's workers run copies of the policy: the warm flag reaches them."""
+    run = tmp_path / "run"
+    overrides = [*FAST, *TINY_PPO, "ppo.total_frames=192", "variant=kickstart", "variant.agent.warmup_frames=64"]
+    safedrive.training.trainer.train(
+        compose_cfg(*overrides, "variant.agent.teacher.constant=faster", "logger=csv"), run
+    )
+    share = scalars(run, "kickstart/teacher_share")
+    assert share[64] == 1.0 and share[128] < 1.0 and share[192] < 1.0, share
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "variant.agent.warmup_frames=-1",
+            "variant.agent.warmup_frames=-1 is not allowed; variant.agent.warmup_frames",
+        ),
+        ("variant.agent.kl_coeff=-0.5", "variant.agent.kl_coeff=-0.5 is not allowed"),
+        ("variant.agent.kl_decay_frames=1.5", "variant.agent.kl_decay_frames=1.5 is not allowed"),
+        ("variant.agent.teacher.constant=brake", "variant.agent.teacher.constant='brake' is not allowed; "),
+        ("variant.agent.teacher.ttc=-1", "variant.agent.teacher.ttc=-1 is not allowed"),
+        ("variant.agent.balance=2", "variant.agent.balance=2 is not allowed; variant.agent.balance must be true or"),
+        ("+variant.agent.beta=1", "variant.agent.beta is not a known key; allowed: teacher, warmup_frames"),
+    ],
+)
+def test_bad_kickstart_values_are_one_line(override, message):
+    with pytest.raises(ConfigError) as info:
+        check_command_line(["variant=kickstart", override])
+    assert str(info.value).startswith(message) and "\n" not in str(info.value), str(info.value)
