@@ -4,7 +4,8 @@
         --reference outputs/reference/rule/eval.json --out docs/safety
 
 Runs are grouped by config: the variant, and the variant, PPO and env keys in which runs of that variant
-differ (``lagrangian cost_limit=0.3``); each seed is one sample. It writes:
+differ (``lagrangian cost_limit=0.3``), or by ``--label DIR=NAME`` for the runs under one of the paths; each seed
+is one sample. It writes:
 
 - ``frontier.png``: one small point per run, and each config's mean over seeds with 95% t intervals on both
   axes; the reference policy (``--reference``, an ``eval.json`` of ``safedrive.evaluate --rule``) with its
@@ -12,7 +13,8 @@ differ (``lagrangian cost_limit=0.3``); each seed is one sample. It writes:
 - ``learning.png``: env return and collisions per 100 km against frames per config (the mean over seeds, a
   95% band), the references as horizontal lines;
 - ``lambda.png``: lambda against frames for the lagrangian configs (mean over seeds, 95% band);
-- ``frontier.md``: the table (mean [95% CI] over seeds), the tests against the baseline (Welch, Holm over the
+- ``frontier.md``: the table (mean [95% CI] over seeds; the frames trained and the training wall time, from each
+  run's last ``perf/fps``), the tests against the baseline (Welch, Holm over the
   configs), the crash attribution and the action shares.
 """
 
@@ -72,11 +74,16 @@ def labels(runs: Sequence[Run]) -> dict[Path, str]:
     return out
 
 
-def group_runs(runs: Sequence[Run], eval_file: str) -> dict[str, list[Run]]:
+def group_runs(runs: Sequence[Run], eval_file: str, named: Mapping[Path, str] | None = None) -> dict[str, list[Run]]:
+    """Runs by config label; ``named`` (a directory -> a label) names the runs under a directory by hand."""
     missing = [str(run.path) for run in runs if eval_file not in run.evaluations]
     if missing:
         raise ConfigError(f"{len(missing)} runs lack {eval_file}, e.g. {missing[0]}; run safedrive.evaluate first")
     names = labels(runs)
+    for run in runs:
+        for directory, label in (named or {}).items():
+            if run.path.resolve().is_relative_to(directory.resolve()):
+                names[run.path] = label
     order = {name: i for i, name in enumerate(plots.variants.registry())}
     groups: dict[str, list[Run]] = {}
     for run in sorted(runs, key=lambda r: (order.get(r.variant, 99), names[r.path], r.seed)):
@@ -110,17 +117,31 @@ def _cell(values: Sequence[float]) -> str:
     return f"{mean:.3g} [{low:.3g}, {high:.3g}]"
 
 
+def training_minutes(run: Run) -> float:
+    """A run's training wall time: its frames over its last ``perf/fps`` (the rate since its last start)."""
+    fps = run.scalars.get("perf/fps", {})
+    if not fps:
+        return float("nan")
+    last = max(fps)
+    return last / fps[last] / 60
+
+
 def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[Mapping[str, Any]]) -> list[str]:
-    lines = ["| config | seeds | " + " | ".join(COLUMNS.values()) + " |", "|" + "---|" * (len(COLUMNS) + 2)]
+    head = ["config", "seeds", *COLUMNS.values(), "frames", "training (min)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, group in groups.items():
         cells = [_cell(per_seed({name: group}, eval_file, metric)[name]) for metric in COLUMNS]
+        frames = {run.evaluations[eval_file].get("frames") for run in group}
+        cells += [
+            " / ".join(str(f) for f in sorted(frames, key=str)),
+            f"{np.mean([training_minutes(r) for r in group]):.1f}",
+        ]
         lines.append(f"| {name} | {len(group)} | " + " | ".join(cells) + " |")
     for reference in references:
         m = reference["metrics"]
         cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in COLUMNS]
-        lines.append(
-            f"| {reference['variant']} (reference, {reference['episodes']} episodes) | - | " + " | ".join(cells) + " |"
-        )
+        name = f"{reference['variant']} (reference, {reference['episodes']} episodes)"
+        lines.append(f"| {name} | - | " + " | ".join(cells) + " | - | - |")
     return lines
 
 
@@ -145,10 +166,11 @@ def build(
     reference_paths: Sequence[Path] = (),
     baseline: str | None = None,
     smooth: int = 5,
+    named: Mapping[Path, str] | None = None,
 ) -> str:
     """Writes the figures and ``frontier.md`` to ``out_dir``; returns the markdown."""
     runs = [run for path in paths for run in load_runs(path, [eval_file])]
-    groups = group_runs(runs, eval_file)
+    groups = group_runs(runs, eval_file, named)
     references = read_references(reference_paths)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = {name: [[metric_of(r, eval_file, m) for m in AXES] for r in group] for name, group in groups.items()}
@@ -196,6 +218,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="an eval.json of a reference policy (evaluate --rule), repeatable",
     )
     parser.add_argument("--smooth", type=int, default=5, help="the learning curves' trailing mean, in batches (5)")
+    parser.add_argument(
+        "--label",
+        action="append",
+        default=[],
+        metavar="DIR=NAME",
+        help="name the runs under DIR (one of the paths) NAME, instead of by their differing keys; repeatable",
+    )
     parser.add_argument("--baseline", help="the config the others are tested against (default: the first baseline)")
     args = parser.parse_args(argv)
     for reference in args.reference:
@@ -203,8 +232,14 @@ def main(argv: Sequence[str] | None = None) -> None:
             parser.error(f"--reference {reference} is not a file")
     if args.smooth < 1:
         parser.error(f"--smooth={args.smooth} is not allowed; --smooth must be >= 1")
+    named = {}
+    for label in args.label:
+        directory, sep, name = label.partition("=")
+        if not sep or not name or Path(directory) not in args.paths:
+            parser.error(f"--label {label!r} is not allowed; --label must be DIR=NAME with DIR one of the paths")
+        named[Path(directory)] = name
     try:
-        print(build(args.paths, args.out, args.eval_file, args.reference, args.baseline, args.smooth))
+        print(build(args.paths, args.out, args.eval_file, args.reference, args.baseline, args.smooth, named))
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

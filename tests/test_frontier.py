@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
 
 from safedrive.evaluate import main as evaluate
-from safedrive.frontier import build, labels, table
-from safedrive.report import load_runs
+from safedrive.frontier import build, labels, main, table, training_minutes
+from safedrive.report import Run, load_runs
 from safedrive.training.trainer import train
 
 
@@ -43,6 +44,8 @@ def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     line = f"- reference rule (8 episodes, eval seed 12345): env return {rule['env_return']['mean']:.1f}, "
     assert text.count(line) == 2 and "![learning curves](learning.png)" in text  # a line per reference
     assert (tmp_path / "learning.png").stat().st_size > 10_000
+    named = build([sweep], tmp_path / "named", "eval.json", named={sweep: "all six"})
+    assert "| all six | 6 | " in named  # the runs under the directory, as one config
 
 
 def test_configs_of_one_variant_are_told_apart_by_the_keys_they_differ_in(tmp_path):
@@ -97,3 +100,12 @@ def test_a_constant_meta_action_behind_the_shield_is_a_reference(tmp_path, capsy
     with pytest.raises(SystemExit) as info:
         evaluate([str(tmp_path), "--constant", "slower"])
     assert info.value.code == 2 and "give --rule as well" in capsys.readouterr().err
+
+
+def test_training_minutes_and_labels_by_hand(tmp_path, capsys):
+    run = Run(tmp_path / "a" / "0", "baseline", 1, {"perf/fps": {64: 32.0, 1024: 512.0}}, {})
+    assert training_minutes(run) == pytest.approx(1024 / 512 / 60)
+    assert np.isnan(training_minutes(Run(tmp_path, "baseline", 1, {}, {})))
+    with pytest.raises(SystemExit):
+        main([str(tmp_path / "a"), "--out", str(tmp_path / "out"), "--label", f"{tmp_path / 'b'}=other"])
+    assert "--label" in capsys.readouterr().err

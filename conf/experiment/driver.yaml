@@ -1,6 +1,8 @@
 # @package _global_
 # PPO settings for driving (docs/safety/driver.md): the driver study's best trial (docs/tuning.md, trial 14),
-# on top of Table 1, which stays the default and the reproduction config. Use it with any variant and model:
+# on top of Table 1, which stays the default and the reproduction config (the study also searched
+# backend.num_envs and model.hidden_sizes, and kept their defaults: 64 envs, [128, 64]). Use it with any variant
+# and model:
 #   python -m safedrive.train +experiment=driver model=attention seed=1
 ppo:
   total_frames: 200000
@@ -9,8 +11,6 @@ ppo:
   num_epochs: 9
   minibatch_size: 64
   entropy_coeff: 1.2e-3
-backend:
-  num_envs: 64               # 16 steps per env in a batch of 1,024
 logger:
   csv: true
   wandb: false

@@ -1,0 +1,42 @@
+"""The experiment presets: what +experiment=driver changes against Table 1 is what the README's table says, and
++experiment=driver_kickstart is the command line that docs/safety/driver.md measured."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from conftest import compose_cfg, plain
+
+from safedrive.config.saved import flat
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def changed(*overrides: str) -> dict[str, tuple]:
+    default, preset = flat(plain(compose_cfg())), flat(plain(compose_cfg(*overrides)))
+    return {key: (default[key], preset[key]) for key in default if default[key] != preset[key]}
+
+
+def test_the_driver_preset_changes_what_the_readme_table_lists():
+    section = README.read_text().split("## PPO settings for driving")[1].split("\n## ")[0]
+    rows = re.findall(r"^\| `([a-z_.]+)` \| ([^|]+) \| ([^|]+) \|", section, flags=re.M)
+    listed = {key: (float(old.replace(",", "")), float(new.replace(",", ""))) for key, old, new in rows}
+    ppo = {key: value for key, value in changed("+experiment=driver").items() if key.startswith("ppo.")}
+    assert listed.keys() == ppo.keys()
+    for key, (old, new) in ppo.items():
+        assert listed[key] == (float(old), float(new)), key
+    assert set(changed("+experiment=driver")) - set(ppo) == {"logger.wandb"}  # and CSV on, as it was
+
+
+def test_the_kickstart_preset_is_the_measured_command_line():
+    measured = [
+        "+experiment=driver",
+        "variant=kickstart",
+        "model=attention",
+        "model.obs_norm=true",
+        "ppo.total_frames=300000",
+        "variant.agent.warmup_frames=100000",
+        "variant.agent.kl_decay_frames=200000",
+    ]
+    assert plain(compose_cfg("+experiment=driver_kickstart")) == plain(compose_cfg(*measured))
