@@ -49,6 +49,7 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(sweep_dir):
     expected = {
         "train/reward", "train/env_reward", "train/episode_return", "train/env_return", "train/episode_length",
         "train/collisions_per_episode", "train/deviations_per_episode", "train/speed", "train/episodes",
+        "train/collisions_per_100km",
         "loss/objective", "loss/critic", "loss/entropy", "loss/policy_entropy", "loss/kl_approx",
         "loss/clip_fraction", "optim/lr", "perf/fps", "frames",
     }  # fmt: skip
