@@ -63,7 +63,7 @@ def learning_section(
     if not logged:
         return []
     curves = {name: {m: curve_matrix(g, m, smooth) for m in plots.LEARNING_METRICS} for name, g in logged.items()}
-    plots.learning_figure(out_dir / FIGURE, curves, {name: g[0].variant for name, g in logged.items()}, references)
+    plots.learning_figure(out_dir / FIGURE, curves, references)
     lines = ["## Learning curves", "", f"![learning curves]({FIGURE})", ""]
     lines.append(f"Trailing mean over {smooth} batches per seed, the mean over seeds and a 95% t band.")
     for reference in references:

@@ -7,6 +7,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
+import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
@@ -22,6 +23,7 @@ SINGLE_SIZE = (7.0, 4.5)  # 700 x 450 pixels
 # The training metric of each panel of :func:`learning_figure` -> the evaluation metric of its reference lines.
 LEARNING_METRICS = {"train/env_return": "env_return", "train/collisions_per_100km": "collisions_per_100km"}
 REFERENCE_COLOURS = ["black", "#7f7f7f", "#bcbd22"]
+STYLES = ("-", ":", "--")
 EXTRA = ["#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
 
 
@@ -169,29 +171,32 @@ def frontier_figure(
 def learning_figure(
     path: Path,
     curves: Mapping[str, Mapping[str, tuple[np.ndarray, np.ndarray]]],
-    variants_of: Mapping[str, str],
     references: Sequence[Mapping] = (),
 ) -> None:
-    """Env return and collisions per 100 km against frames, per config (the mean over seeds, a 95% band), with
-    each reference policy's evaluated mean as a horizontal line."""
+    """Env return and collisions per 100 km against frames, per config (the mean over seeds, a 95% band; one
+    colour per config), with each reference policy's evaluated mean as a horizontal line. The collisions axis
+    is linear up to 10 per 100 km and logarithmic above, so that the first batches' hundreds leave room for the
+    rest."""
     fig, axes = plt.subplots(1, 2, figsize=CURVE_SIZE, dpi=DPI)
-    order = list(dict.fromkeys(variants_of.values()))
+    palette = plt.get_cmap("tab10").colors
     for i, (name, metrics) in enumerate(curves.items()):
         for ax, metric in zip(axes, LEARNING_METRICS, strict=True):
             frames, matrix = metrics[metric]
-            style = "-:--"[i % 3]
-            _curve(ax, frames, matrix, colour(variants_of[name], order), f"{name} ({matrix.shape[1]} seeds)", style)
+            _curve(ax, frames, matrix, palette[i % len(palette)], f"{name} ({matrix.shape[1]} seeds)")
     for j, reference in enumerate(references):
         for ax, metric in zip(axes, LEARNING_METRICS.values(), strict=True):
             value = reference["metrics"][metric]["mean"]
             label = f"{reference['variant']} ({reference['episodes']} episodes): {value:.3g}"
             ax.axhline(value, color=REFERENCE_COLOURS[j % len(REFERENCE_COLOURS)], linestyle="--", label=label)
+    axes[1].set_yscale("symlog", linthresh=10)
+    axes[1].set_ylim(bottom=0)  # a t band over few seeds can reach below 0; no rate does
     for ax, ylabel in zip(axes, ("env return per episode", "collisions per 100 km"), strict=True):
         ax.set_xlabel("frames")
         ax.set_ylabel(ylabel)
+        ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda x, _: f"{x / 1000:.0f}k"))
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    axes[0].set_title("training episodes (the stochastic policy); lines: evaluated references", fontsize=9)
+    axes[0].set_title("training episodes (the training env); dashed: the references, evaluated", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -204,7 +209,7 @@ def lambda_figure(
     fig, ax = plt.subplots(figsize=SINGLE_SIZE, dpi=DPI)
     order = list(dict.fromkeys(variants_of.values()))
     for i, (name, (frames, matrix)) in enumerate(curves.items()):
-        _curve(ax, frames, matrix, colour(variants_of[name], order), f"{name} ({matrix.shape[1]} seeds)", "-:--"[i % 3])
+        _curve(ax, frames, matrix, colour(variants_of[name], order), f"{name} ({matrix.shape[1]} seeds)", STYLES[i % 3])
     _finish(fig, ax, path, "frames", "lambda")
 
 
