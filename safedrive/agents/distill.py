@@ -18,6 +18,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, ppo_update
 from transforms._args import NON_NEGATIVE, Check, check
 
@@ -40,7 +41,7 @@ class ShieldDistillAgent(PPOAgent):
         flagged = batch["shielded_step"]
         if not flagged.any():
             return {"loss_distill": torch.zeros(())}
-        logits = self.actor.module[0](batch.select("observation").clone())["logits"]
+        logits = policy_logits(self.actor, batch)
         loss = nn.functional.cross_entropy(logits[flagged], batch["shield_target"][flagged])
         return {"loss_distill": self.distill_coeff * loss}
 

@@ -29,6 +29,7 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from safedrive.agents.guards import check_loss
+from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches, ppo_update
 from safedrive.policies.teacher import Teacher
 from transforms._args import NON_NEGATIVE, Check, check
@@ -107,7 +108,7 @@ class KickstartAgent(PPOAgent):
 
     def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:
         """The cross-entropy of the policy toward the teacher's actions on ``batch``."""
-        logits = self.actor.module[0](batch.select("observation").clone())["logits"]
+        logits = policy_logits(self.actor, batch)
         return nn.functional.cross_entropy(logits, batch["teacher_action"], weight=self.class_weights)
 
     def set_class_weights(self, teacher_action: torch.Tensor, n_actions: int) -> None:
@@ -125,7 +126,7 @@ class KickstartAgent(PPOAgent):
     def update(self, data: TensorDictBase) -> dict[str, float]:
         """A warm-start update or a PPO update (with the teacher term while its weight is above 0)."""
         with torch.no_grad():
-            logits = self.actor.module[0](data.select("observation").reshape(-1).clone())["logits"]
+            logits = policy_logits(self.actor, data.reshape(-1))
             teacher_action = data["teacher_action"].reshape(-1)
             agreement = (logits.argmax(-1) == teacher_action).float().mean()
             driven = (data["action"].reshape(-1) == teacher_action).float().mean()

@@ -170,3 +170,8 @@ def make_actor(obs_dim: int, n_actions: int, model: Any) -> ProbabilisticActor:
 def make_critic(obs_dim: int, model: Any, out_key: str = "state_value") -> ValueOperator:
     """A state-value network: observation -> ``out_key`` (``state_value``; the cost critic: ``cost_value``)."""
     return ValueOperator(network(obs_dim, 1, model), in_keys=["observation"], out_keys=[out_key])
+
+
+def policy_logits(actor: ProbabilisticActor, data: Any) -> torch.Tensor:
+    """The actor's logits on the observations of ``data`` (a tensordict), without sampling an action."""
+    return actor.module[0](data.select("observation").clone())["logits"]
