@@ -5,7 +5,9 @@
 
 Each config trains ``--frames`` frames on EnvPool (``+experiment=driver``, no logger, no evaluation) in this
 process, one after the other; the script prints the wall time, the frames per second, the time a 1M-frame run
-takes at that rate (the issue's budget: 15 minutes), and each config's time over Table 1's PPO (the first row).
+takes at that rate (the budget: 15 minutes), and each config's time over Table 1's PPO (the first row). A
+kickstart run's first ``warmup_frames`` (50k; 100k for ``driver_kickstart``) are its warm start, where the
+teacher drives: ``--frames`` at or below them time the warm start alone.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ CONFIGS = {
     "driver (MLP)": ["+experiment=driver"],
     "driver, model=attention": ["+experiment=driver", "model=attention"],
     "driver, variant=kickstart": ["+experiment=driver", "variant=kickstart"],
+    "+experiment=driver_kickstart": ["+experiment=driver_kickstart"],
 }
 BUDGET_MIN = 15.0
 
