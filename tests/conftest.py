@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import os
 import subprocess
 import sys
@@ -11,7 +12,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
-from safedrive.config.cli import CONF_DIR
+from safedrive.config.cli import CONF_DIR, check_command_line
+from safedrive.config.errors import ConfigError
 from safedrive.config.schema import check_config
 from safedrive.config.variants import build_transforms
 from safedrive.envs.factory import make_env
@@ -94,3 +96,16 @@ def evaluated_sweep(sweep_dir: Path) -> tuple[Path, list[dict]]:
     from safedrive.evaluate import main
 
     return sweep_dir, main([str(sweep_dir), "--episodes", "8", "--num-envs", "4"])
+
+
+def run_scalars(run: Path, name: str) -> dict[int, float]:
+    """A run's CSV series ``name`` as ``{frames: value}``."""
+    with (run / "csv" / "scalars" / f"{name}.csv").open() as handle:
+        return {int(step): float(value) for step, value in csv.reader(handle)}
+
+
+def assert_one_line_error(overrides: list[str], message: str) -> None:
+    """The command line's check refuses ``overrides`` with one line that starts with ``message``."""
+    with pytest.raises(ConfigError) as info:
+        check_command_line(overrides)
+    assert str(info.value).startswith(message) and "\n" not in str(info.value), str(info.value)

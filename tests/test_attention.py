@@ -3,12 +3,9 @@ and trains inside the collector on both backends."""
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 import pytest
 import torch
-from conftest import FAST, TINY_ENVPOOL, TINY_PPO, compose_cfg
+from conftest import FAST, TINY_ENVPOOL, TINY_PPO, assert_one_line_error, compose_cfg, run_scalars
 from tensordict import TensorDict
 from torch import nn
 
@@ -83,11 +80,6 @@ def test_its_shape_follows_the_keys():
     assert net(torch.zeros(3, 4, 70)).shape == (3, 4, 5)  # any batch shape
 
 
-def scalars(run: Path, name: str) -> list[tuple[int, float]]:
-    with (run / "csv" / "scalars" / f"{name}.csv").open() as handle:
-        return [(int(step), float(value)) for step, value in csv.reader(handle)]
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("backend", [TINY_ENVPOOL, [*FAST, *TINY_PPO, "progress=false"]], ids=["envpool", "gym"])
 def test_a_tiny_attention_run_trains_in_the_collector_and_evaluates(backend, tmp_path):
@@ -96,7 +88,7 @@ def test_a_tiny_attention_run_trains_in_the_collector_and_evaluates(backend, tmp
     safedrive.training.trainer.train(cfg, run)
     state = load_checkpoint(run / "checkpoint.pt")
     assert any(".attention.0." in key for key in state["policy"]) and state["config"]["model"]["name"] == "attention"
-    frames = [step for step, _ in scalars(run, "loss/objective")]
+    frames = sorted(run_scalars(run, "loss/objective"))
     assert frames == list(range(64, state["frames"] + 1, 64)) and state["complete"]
     assert policy_shape(state) == (70, 5)
     policy = load_policy(run / "checkpoint.pt")  # the evaluation's loader rebuilds the encoder
@@ -115,9 +107,7 @@ def test_a_tiny_attention_run_trains_in_the_collector_and_evaluates(backend, tmp
     ],
 )
 def test_bad_attention_keys_are_one_line(override, message):
-    with pytest.raises(ConfigError) as info:
-        check_command_line(["model=attention", override])
-    assert str(info.value).startswith(message) and "\n" not in str(info.value), str(info.value)
+    assert_one_line_error(["model=attention", override], message)
 
 
 def test_attention_keys_on_an_mlp_are_refused():

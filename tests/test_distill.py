@@ -3,24 +3,14 @@ plain PPO behind the shield."""
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 import pytest
 import torch
-from conftest import TINY_ENVPOOL, compose_cfg, env_of
+from conftest import TINY_ENVPOOL, assert_one_line_error, compose_cfg, env_of, run_scalars
 from omegaconf import OmegaConf
 
 import safedrive.training.trainer
-from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.config.variants import build_agent
 from safedrive.policies.reference import RandomPolicy
-
-
-def scalars(run: Path, name: str) -> dict[int, float]:
-    with (run / "csv" / "scalars" / f"{name}.csv").open() as handle:
-        return {int(step): float(value) for step, value in csv.reader(handle)}
 
 
 def test_the_recomputed_shield_action_differs_from_the_proposal_exactly_where_the_shield_intervened():
@@ -38,14 +28,14 @@ def test_the_recomputed_shield_action_differs_from_the_proposal_exactly_where_th
 def test_a_tiny_run_logs_the_term_and_weight_zero_is_the_shield_variant(tmp_path):
     tiny = [*TINY_ENVPOOL, "ppo.total_frames=192", "logger=csv", "seed=4"]
     safedrive.training.trainer.train(compose_cfg(*tiny, "variant=shield_distill"), tmp_path / "distill")
-    shielded = scalars(tmp_path / "distill", "distill/shielded")
-    assert set(shielded) == {64, 128, 192} and set(scalars(tmp_path / "distill", "loss/distill")) == set(shielded)
-    assert shielded == pytest.approx(scalars(tmp_path / "distill", "train/shielded"))
+    shielded = run_scalars(tmp_path / "distill", "distill/shielded")
+    assert set(shielded) == {64, 128, 192} and set(run_scalars(tmp_path / "distill", "loss/distill")) == set(shielded)
+    assert shielded == pytest.approx(run_scalars(tmp_path / "distill", "train/shielded"))
     safedrive.training.trainer.train(compose_cfg(*tiny, "variant=shield"), tmp_path / "shield")
     zero = "variant.agent.distill_coeff=0"
     safedrive.training.trainer.train(compose_cfg(*tiny, "variant=shield_distill", zero), tmp_path / "zero")
     for name in ("loss/objective", "loss/critic", "train/reward", "train/shielded"):
-        assert scalars(tmp_path / "zero", name) == scalars(tmp_path / "shield", name), name
+        assert run_scalars(tmp_path / "zero", name) == run_scalars(tmp_path / "shield", name), name
 
 
 @pytest.mark.parametrize(
@@ -56,6 +46,4 @@ def test_a_tiny_run_logs_the_term_and_weight_zero_is_the_shield_variant(tmp_path
     ],
 )
 def test_bad_distill_values_are_one_line(override, message):
-    with pytest.raises(ConfigError) as info:
-        check_command_line(["variant=shield_distill", override])
-    assert str(info.value).startswith(message) and "\n" not in str(info.value), str(info.value)
+    assert_one_line_error(["variant=shield_distill", override], message)

@@ -4,21 +4,18 @@ schedule."""
 
 from __future__ import annotations
 
-import csv
 import shutil
 from pathlib import Path
 
 import pytest
 import torch
-from conftest import FAST, TINY_ENVPOOL, TINY_PPO, compose_cfg, env_of
+from conftest import FAST, TINY_ENVPOOL, TINY_PPO, assert_one_line_error, compose_cfg, env_of, run_scalars
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 import safedrive.training.trainer
 from safedrive.agents.kickstart import KickstartAgent
-from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
 from safedrive.training.checkpoint import load_checkpoint
@@ -33,11 +30,6 @@ KICKSTART = [
     "variant.agent.kl_coeff=1.0",
     "logger=csv",
 ]
-
-
-def scalars(run: Path, name: str) -> dict[int, float]:
-    with (run / "csv" / "scalars" / f"{name}.csv").open() as handle:
-        return {int(step): float(value) for step, value in csv.reader(handle)}
 
 
 @pytest.fixture(scope="module")
@@ -64,12 +56,12 @@ def test_balanced_class_weights_by_hand():
 
 
 def test_a_tiny_run_logs_the_schedule_and_the_teacher_term(kickstart_run):
-    assert scalars(kickstart_run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
-    assert scalars(kickstart_run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
-    share = scalars(kickstart_run, "kickstart/teacher_share")
+    assert run_scalars(kickstart_run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
+    assert run_scalars(kickstart_run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
+    share = run_scalars(kickstart_run, "kickstart/teacher_share")
     assert share[64] == share[128] == 1.0  # the teacher drove the warm start
-    assert set(scalars(kickstart_run, "loss/teacher")) == {64, 128, 192, 256}
-    assert set(scalars(kickstart_run, "loss/objective")) == {192, 256}  # ClipPPOLoss after the warm start only
+    assert set(run_scalars(kickstart_run, "loss/teacher")) == {64, 128, 192, 256}
+    assert set(run_scalars(kickstart_run, "loss/objective")) == {192, 256}  # ClipPPOLoss after the warm start only
     state = load_checkpoint(kickstart_run / "checkpoint.pt")
     assert state["kickstart"] == {"frames": 256} and not any("teacher" in key for key in state["policy"])
 
@@ -83,7 +75,7 @@ def test_a_warm_start_copies_its_teacher(tmp_path):
     run = tmp_path / "run"
     cfg = compose_cfg(*KICKSTART, "ppo.total_frames=512", "variant.agent.warmup_frames=512")
     safedrive.training.trainer.train(cfg, run)
-    agreement = scalars(run, "kickstart/agreement")  # each measured before the update on that batch's states
+    agreement = run_scalars(run, "kickstart/agreement")  # each measured before the update on that batch's states
     assert agreement[64] < 0.5 and agreement[512] >= 0.9, agreement
     teacher = Teacher(3, constant="slower", shield=True)
     env = env_of(cfg, seed=999)
@@ -101,7 +93,7 @@ def test_weight_zero_is_plain_ppo(tmp_path):
     zero = ["variant=kickstart", "variant.agent.warmup_frames=0", "variant.agent.kl_coeff=0"]
     safedrive.training.trainer.train(compose_cfg(*tiny, *zero), tmp_path / "kick")
     for name in ("loss/objective", "loss/critic", "train/reward", "train/env_reward"):
-        assert scalars(tmp_path / "kick", name) == scalars(tmp_path / "ppo", name), name
+        assert run_scalars(tmp_path / "kick", name) == run_scalars(tmp_path / "ppo", name), name
     assert not (tmp_path / "kick" / "csv" / "scalars" / "loss" / "teacher.csv").exists()
 
 
@@ -113,8 +105,8 @@ def test_resume_restores_the_schedule(kickstart_run, tmp_path):
     state["kickstart"]["frames"] = 128
     torch.save(state, run / "checkpoint.pt")
     safedrive.training.trainer.train(OmegaConf.load(run / "config.yaml"), run)
-    assert scalars(run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
-    assert scalars(run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
+    assert run_scalars(run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
+    assert run_scalars(run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
 
 
 @pytest.mark.slow
@@ -125,7 +117,7 @@ def test_the_gym_backends_workers_hand_over_from_the_teacher(tmp_path):
     safedrive.training.trainer.train(
         compose_cfg(*overrides, "variant.agent.teacher.constant=faster", "logger=csv"), run
     )
-    share = scalars(run, "kickstart/teacher_share")
+    share = run_scalars(run, "kickstart/teacher_share")
     assert share[64] == 1.0 and share[128] < 1.0 and share[192] < 1.0, share
 
 
@@ -145,6 +137,4 @@ def test_the_gym_backends_workers_hand_over_from_the_teacher(tmp_path):
     ],
 )
 def test_bad_kickstart_values_are_one_line(override, message):
-    with pytest.raises(ConfigError) as info:
-        check_command_line(["variant=kickstart", override])
-    assert str(info.value).startswith(message) and "\n" not in str(info.value), str(info.value)
+    assert_one_line_error(["variant=kickstart", override], message)

@@ -151,6 +151,8 @@ POSITIVE_INT = Number(1, integer=True, text="a positive integer")
 AT_LEAST_ONE = Number(1, integer=True, text=">= 1")
 POSITIVE = Number(0, low_open=True)
 NON_NEGATIVE = Number(0)
+NON_NEGATIVE_INT = Number(0, integer=True, text="an integer >= 0")
+BOOLEAN = Check(lambda value: isinstance(value, bool), "true or false")
 UNIT_OPEN_LOW = Number(0, 1, low_open=True)
 
 

@@ -32,9 +32,7 @@ from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches, ppo_update
 from safedrive.policies.teacher import Teacher
-from transforms._args import NON_NEGATIVE, Check, check
-
-FRAMES = Check(lambda value: isinstance(value, int) and not isinstance(value, bool) and value >= 0, "an integer >= 0")
+from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, Check, check
 
 
 class TeacherGate(TensorDictModuleBase):
@@ -74,10 +72,10 @@ class KickstartAgent(PPOAgent):
         self, teacher: Teacher, warmup_frames: int, kl_coeff: float, kl_decay_frames: int, balance: bool = False
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
-        check("balance", balance, Check(lambda value: isinstance(value, bool), "true or false"))
+        check("balance", balance, BOOLEAN)
         self.balance = balance
-        check("warmup_frames", warmup_frames, FRAMES)
-        check("kl_decay_frames", kl_decay_frames, FRAMES)
+        check("warmup_frames", warmup_frames, NON_NEGATIVE_INT)
+        check("kl_decay_frames", kl_decay_frames, NON_NEGATIVE_INT)
         check("kl_coeff", kl_coeff, NON_NEGATIVE)
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames = float(kl_coeff), kl_decay_frames

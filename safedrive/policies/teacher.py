@@ -12,7 +12,7 @@ from torch import nn
 
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.rule import RulePolicy, TTCShield
-from transforms._args import Check, OneOf, Optional, check
+from transforms._args import BOOLEAN, OneOf, Optional, check
 
 __all__ = ["Teacher"]
 
@@ -53,7 +53,7 @@ class Teacher(nn.Module):
     ) -> None:
         super().__init__()
         check("constant", constant, Optional(OneOf(META_ACTIONS)))
-        check("shield", shield, Check(lambda value: isinstance(value, bool), "true or false"))
+        check("shield", shield, BOOLEAN)
         self.constant, self.shield = constant, shield
         self.rule = (TTCShield if shield else RulePolicy)(lanes_count, ttc, front_gap, rear_gap)
 
