@@ -19,7 +19,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from safedrive.agents.models import policy_logits
-from safedrive.agents.ppo import PPOAgent, ppo_update
+from safedrive.agents.ppo import PPOAgent
 from transforms._args import NON_NEGATIVE, Check, check
 
 
@@ -53,7 +53,7 @@ class ShieldDistillAgent(PPOAgent):
                 data.set("shield_target", self.shield(data["observation"], data["action"]).to(torch.long))
             data.set("shielded_step", flagged)
             extra = self.distill_loss
-        metrics = ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo, extra)
+        metrics = self.ppo_step(data, extra)
         if extra is not None:
             metrics["loss/distill"] /= self.distill_coeff  # logged unweighted
         self.update_norms(data)

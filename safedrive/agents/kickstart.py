@@ -30,7 +30,7 @@ from torch import nn
 
 from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
-from safedrive.agents.ppo import PPOAgent, minibatches, ppo_update
+from safedrive.agents.ppo import PPOAgent, minibatches
 from safedrive.policies.teacher import Teacher
 from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, Check, check
 
@@ -134,7 +134,7 @@ class KickstartAgent(PPOAgent):
             metrics = self.warm_update(data)
         else:
             extra = None if weight == 0 else lambda batch: {"loss_teacher": weight * self.teacher_loss(batch)}
-            metrics = ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo, extra)
+            metrics = self.ppo_step(data, extra)
             if extra is not None:
                 metrics["loss/teacher"] /= weight  # logged unweighted
         self.update_norms(data)

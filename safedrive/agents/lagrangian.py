@@ -13,7 +13,7 @@ and its per-episode sum ``episode_cost`` to the env; this agent then:
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import torch
@@ -75,12 +75,16 @@ class LagrangianAgent(PPOAgent):
         loss = (value - batch["cost_value_target"]).pow(2).mean()
         return {"loss_cost_critic": self.ppo.critic_coeff * loss}
 
-    def update(self, data: TensorDictBase) -> dict[str, float]:
-        """The PPO update on the mixed advantage, then one step of lambda from the batch's episodic cost."""
-        metrics = ppo_update(
-            data, self.loss_module, self.mixed_advantage, self.optimizer, self.ppo, self.cost_critic_loss
-        )
-        self.update_norms(data)
+    def ppo_step(
+        self, data: TensorDictBase, extra_loss: Callable[[TensorDictBase], dict[str, torch.Tensor]] | None = None
+    ) -> dict[str, float]:
+        """The PPO passes on the mixed advantage with the cost critic's loss (and ``extra_loss``, an agent's
+        own terms), then one step of lambda from the batch's episodic cost."""
+
+        def losses(batch: TensorDictBase) -> dict[str, torch.Tensor]:
+            return self.cost_critic_loss(batch) | (extra_loss(batch) if extra_loss is not None else {})
+
+        metrics = ppo_update(data, self.loss_module, self.mixed_advantage, self.optimizer, self.ppo, losses)
         done = data["next", "done"].squeeze(-1)
         metrics["lagrangian/lambda_used"] = self.lagrange.value
         if done.any():

@@ -149,9 +149,17 @@ class PPOAgent:
 
     def update(self, data: TensorDictBase) -> dict[str, float]:
         """One PPO update on a collected batch; returns the loss metrics."""
-        metrics = ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo)
+        metrics = self.ppo_step(data)
         self.update_norms(data)
         return metrics
+
+    def ppo_step(
+        self, data: TensorDictBase, extra_loss: Callable[[TensorDictBase], dict[str, torch.Tensor]] | None = None
+    ) -> dict[str, float]:
+        """The PPO passes over a batch (:func:`ppo_update`), with an agent's own loss terms in ``extra_loss``.
+        An agent that changes the advantage or adds its own terms overrides this; one that wraps PPO, such as
+        the kickstart agent, calls it, so that the two compose."""
+        return ppo_update(data, self.loss_module, self.advantage, self.optimizer, self.ppo, extra_loss)
 
     def update_norms(self, data: TensorDictBase) -> None:
         """With ``model.obs_norm``: the batch's observations into the running statistics, after the update (so
