@@ -4,6 +4,10 @@ frames_per_batch: 1024     # "rollout steps per update"
 minibatch_size: 256        # "batch size"
 num_epochs: 20
 lr: 3.0e-4
+# The learning rate over the run (not in the paper; ours): constant, or annealed from lr to lr_final over the
+# run's frames, linearly (CleanRL's anneal_lr with lr_final 0) or by half a cosine.
+lr_schedule: constant      # constant, linear or cosine
+lr_final: 0.0              # the rate of the last frames of linear and cosine, in [0, lr]
 gamma: 0.98
 gae_lambda: 0.95           # not in the paper; ours
 clip_epsilon: 0.2

@@ -1,14 +1,17 @@
 """A run's saved config (``config.yaml``, and the copy in its checkpoint), read back as today's safedrive reads it.
 
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
-old module paths, and runs written before ``model.name`` have a model node of the MLP's keys only. :func:`upgrade`
-maps those ``_target_`` paths to today's and fills in the MLP's model keys, so that old runs still evaluate, resume
-and report; every reader of a saved config goes through it.
+old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, and runs written
+before ``ppo.lr_schedule`` trained at a constant rate. :func:`upgrade` maps those ``_target_`` paths to today's
+and fills in the missing keys as those runs had them, so that old runs still evaluate, resume and report; every
+reader of a saved config goes through it.
 
 >>> upgrade({"variant": {"agent": {"_target_": "safedrive.lagrangian.LagrangianAgent", "cost_limit": 0.1}}})
 {'variant': {'agent': {'_target_': 'safedrive.agents.lagrangian.LagrangianAgent', 'cost_limit': 0.1}}}
 >>> upgrade({"model": {"hidden_sizes": [128, 64], "activation": "relu", "obs_norm": False}})["model"]["name"]
 'mlp'
+>>> upgrade({"ppo": {"lr": 0.001}})["ppo"]
+{'lr': 0.001, 'lr_schedule': 'constant', 'lr_final': 0.0}
 >>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
 {'ppo.lr': 0.001, 'ppo.gamma': 0.98, 'seed': 1}
 """
@@ -31,13 +34,19 @@ MOVED = {
 # The keys a model node gained with ``model.name``, as an MLP (every model before them) has them.
 OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 
+# The keys the ppo node gained with the learning-rate schedule, as every run before them trained: constant.
+OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
+
 
 def upgrade(config: Any) -> Any:
-    """A plain saved config (nested dicts and lists) with every moved ``_target_`` path replaced by today's, and
-    a model node that predates ``model.name`` completed with the MLP's keys."""
+    """A plain saved config (nested dicts and lists) with every moved ``_target_`` path replaced by today's, a
+    model node that predates ``model.name`` completed with the MLP's keys, and a ppo node that predates
+    ``ppo.lr_schedule`` with a constant rate."""
     config = _targets(config)
     if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping) and "name" not in config["model"]:
         config = {**config, "model": {**config["model"], **OLD_MODEL}}
+    if isinstance(config, Mapping) and isinstance(config.get("ppo"), Mapping) and "lr_schedule" not in config["ppo"]:
+        config = {**config, "ppo": {**config["ppo"], **OLD_PPO}}
     return config
 
 

@@ -21,6 +21,7 @@ from hydra.errors import MissingConfigException
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, MissingMandatoryValue, ValidationError
 
+from safedrive.agents.schedule import SCHEDULES
 from safedrive.analysis.metric_names import EVAL_METRICS
 from safedrive.config import variants
 from safedrive.config.errors import ConfigError
@@ -82,6 +83,8 @@ PPO_RANGES = {
     **dict.fromkeys(("lr", "clip_epsilon", "max_grad_norm"), POSITIVE),
     **dict.fromkeys(("entropy_coeff", "critic_coeff"), NON_NEGATIVE),
     "loss_critic_type": OneOf(("l1", "l2", "smooth_l1")),
+    "lr_schedule": OneOf(SCHEDULES),
+    "lr_final": NON_NEGATIVE,
 }
 
 
@@ -96,6 +99,8 @@ class PPOConfig:
     minibatch_size: int = MISSING
     num_epochs: int = MISSING
     lr: float = MISSING
+    lr_schedule: str = MISSING
+    lr_final: float = MISSING
     gamma: float = MISSING
     gae_lambda: float = MISSING
     clip_epsilon: float = MISSING
@@ -120,6 +125,8 @@ class PPOConfig:
             self.frames_per_batch,
             f"a multiple of ppo.minibatch_size={self.minibatch_size}",
         )
+        if self.lr_schedule != "constant":
+            require(self.lr_final <= self.lr, "ppo.lr_final", self.lr_final, f"at most ppo.lr={self.lr}")
         if self.compile:  # PATH is searched only when asked for
             found = any(shutil.which(name) for name in CXX_COMPILERS)
             require(found, "ppo.compile", True, f"false without a C++ compiler ({', '.join(CXX_COMPILERS)} on PATH)")

@@ -23,6 +23,7 @@ from torchrl.envs import EnvBase
 from tqdm import tqdm
 
 from safedrive.agents.guards import collected
+from safedrive.agents.schedule import LearningRate
 from safedrive.analysis.evaluation import EvalSetup, evaluate_run
 from safedrive.analysis.metric_names import FINAL_EVAL
 from safedrive.config.errors import NonFiniteError, Stopped, Terminated
@@ -97,8 +98,11 @@ def env_shapes(env_fn: Callable[[], EnvBase]) -> tuple[int, int]:
     return shapes
 
 
-def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, frames: int, run_dir: Path) -> int:
-    """Collect, update, record: the loop over the collector's batches; returns the frames collected.
+def batches(
+    collector: Any, agent: Any, lr: LearningRate, recorder: Recorder, progress: tqdm, frames: int, run_dir: Path
+) -> int:
+    """Collect, update, record: the loop over the collector's batches; returns the frames collected. Each
+    update trains at the rate ``lr`` gives the frames before its batch.
 
     A NaN or inf stops it with the frames collected when it showed (the batch in flight included), and the
     checkpoint kept; Ctrl-C or SIGTERM stops it as :class:`~safedrive.config.errors.Stopped`.
@@ -106,6 +110,7 @@ def batches(collector: Any, agent: Any, recorder: Recorder, progress: tqdm, fram
     start, start_frames = time.perf_counter(), frames
     try:
         for data in collected(collector):
+            lr.apply(agent.optimizer, frames)
             frames += data.numel()
             metrics = batch_metrics(data) | agent.update(data)
             collector.update_policy_weights_()
@@ -206,7 +211,7 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames)
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
     try:
-        batches(collector, agent, recorder, progress, frames, run_dir)
+        batches(collector, agent, LearningRate.of(run.ppo), recorder, progress, frames, run_dir)
     finally:
         progress.close()
         collector.shutdown()
