@@ -36,7 +36,7 @@ from safedrive.config.saved import load_saved
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
-from safedrive.training.checkpoint import CHECKPOINT, find_runs, load_checkpoint
+from safedrive.training.checkpoint import CHECKPOINT, checked_runs
 
 OUT = "avoidable.json"
 
@@ -134,11 +134,8 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
             policy = reference(args, int(env_cfg["config"]["lanes_count"]))
             results = [searched(args.path, name, policy, env_cfg, args)]
         else:
-            runs = find_runs(args.path)
-            for run in runs:  # fail on any bad run before the first search
-                load_checkpoint(run / CHECKPOINT)
             results = []
-            for run in runs:
+            for run in checked_runs(args.path):
                 env_cfg = OmegaConf.to_container(load_saved(run / "config.yaml").env, resolve=True)
                 results.append(searched(run, "trained", trained(run / CHECKPOINT), env_cfg, args))
     except ConfigError as error:

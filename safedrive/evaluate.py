@@ -47,7 +47,7 @@ from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.schema import SEED_LIMIT
 from safedrive.envs.backend import registry
 from safedrive.envs.highway import META_ACTIONS
-from safedrive.training.checkpoint import CHECKPOINT, find_runs, load_checkpoint
+from safedrive.training.checkpoint import checked_runs
 
 __all__ = ["deployed_transforms", "main", "summarize", "table"]
 
@@ -101,10 +101,7 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
         if args.rule:
             results = [evaluate_rule(args.path, setup)]
         else:
-            runs = find_runs(args.path)
-            for run in runs:  # fail on any bad run before evaluating the first
-                load_checkpoint(run / CHECKPOINT)
-            results = [evaluate_run(run, setup) for run in runs]
+            results = [evaluate_run(run, setup) for run in checked_runs(args.path)]
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)

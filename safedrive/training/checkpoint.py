@@ -168,3 +168,12 @@ def find_runs(path: Path) -> list[Path]:
     if not runs:
         raise ConfigError(f"no {CHECKPOINT} in {path} or in its subdirectories")
     return runs
+
+
+def checked_runs(path: Path) -> list[Path]:
+    """The runs under ``path`` (:func:`find_runs`), each checkpoint loaded once, so that a bad one fails before
+    the first run's work starts."""
+    runs = find_runs(path)
+    for run in runs:
+        load_checkpoint(run / CHECKPOINT)
+    return runs
