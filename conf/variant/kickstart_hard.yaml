@@ -5,5 +5,5 @@ defaults:
   - _self_
 name: kickstart_hard
 title: PPO-Kickstart + Hard
-colour: "#7f7f7f"
+colour: "#843c39"
 order: 9
