@@ -6,6 +6,7 @@
     python -m safedrive.evaluate <run> --video 3                    # also 3 episodes to mp4 (gym backend)
     python -m safedrive.evaluate outputs/reference/rule --rule      # the hand-written reference policy
     python -m safedrive.evaluate <dir> --rule --constant slower --shield   # SLOWER throughout, behind the shield
+    python -m safedrive.evaluate <dir> --rule --constant slower --change-ttc 20 --shield   # ... changing lanes early
 
 Each run is evaluated on the plain task: the run's env config with no safety transform, so that every
 variant is measured on the same thing. The policy is deterministic (the most likely meta-action) unless
@@ -70,6 +71,12 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument(
         "--constant", choices=sorted(META_ACTIONS), help="with --rule: this meta-action throughout, not the rule"
     )
+    parser.add_argument(
+        "--change-ttc",
+        type=float,
+        metavar="S",
+        help="with --constant: change to a clear lane where the rule at this time to collision (s) would",
+    )
     parser.add_argument("--shield", action="store_true", help="with --rule: behind the shield variant's shield")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument(
@@ -82,11 +89,14 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ("--num-envs", args.num_envs, 1),
         ("--video", args.video, 0),
         ("--ttc", args.ttc, 0),
+        ("--change-ttc", 0 if args.change_ttc is None else args.change_ttc, 0),
     ):
         if not value >= low:  # a NaN is refused too
             parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
     if not args.rule and (args.constant is not None or args.shield):
         parser.error("--constant and --shield describe a reference policy: give --rule as well")
+    if args.change_ttc is not None and args.constant is None:
+        parser.error("--change-ttc changes the lanes of a constant meta-action: give --rule --constant as well")
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
     if not 0 <= args.seed <= top:
         parser.error(f"--seed={args.seed} is not allowed; --seed must be in [0, {top}]")

@@ -44,6 +44,8 @@ def test_the_kl_weight_schedule_by_hand():
     weights = [agent.kl_weight(frames) for frames in (0, 999, 1000, 2000, 3000, 4999, 5000, 9000)]
     assert weights == pytest.approx([0.0, 0.0, 2.0, 1.5, 1.0, 2.0 * 1 / 4000, 0.0, 0.0])
     assert KickstartAgent(Teacher(3), 1000, 2.0, 0).kl_weight(1000) == 0.0  # no decay frames: no term
+    held = KickstartAgent(Teacher(3), 1000, 2.0, None)  # null decay frames: held at kl_coeff after the warm start
+    assert [held.kl_weight(frames) for frames in (999, 1000, 10**9)] == [0.0, 2.0, 2.0]
 
 
 def test_balanced_class_weights_by_hand():

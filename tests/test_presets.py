@@ -1,5 +1,5 @@
 """The experiment presets: what +experiment=driver changes against Table 1 is what the README's table says, and
-+experiment=driver_kickstart is the command line that docs/safety/driver.md measured."""
++experiment=driver_kickstart and driver_kickstart_early are the command lines that docs/safety/driver.md measured."""
 
 from __future__ import annotations
 
@@ -40,3 +40,6 @@ def test_the_kickstart_preset_is_the_measured_command_line():
         "variant.agent.kl_decay_frames=200000",
     ]
     assert plain(compose_cfg("+experiment=driver_kickstart")) == plain(compose_cfg(*measured))
+    early = plain(compose_cfg("+experiment=driver_kickstart_early"))
+    assert early == plain(compose_cfg(*measured, "variant.agent.teacher.change_ttc=20"))
+    assert early["variant"]["agent"]["teacher"]["change_ttc"] == 20.0

@@ -9,7 +9,7 @@ agent:
   _target_: safedrive.agents.kickstart.KickstartAgent
   warmup_frames: 50000       # the teacher drives the collector for these frames
   kl_coeff: 1.0              # the teacher term's weight when PPO starts
-  kl_decay_frames: 100000    # ... falling linearly to 0 over these frames
+  kl_decay_frames: 100000    # ... falling linearly to 0 over these frames (null: held at kl_coeff)
   balance: false             # weight the teacher's actions by the inverse of their share of each batch
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield
     _target_: safedrive.policies.teacher.Teacher
@@ -19,3 +19,4 @@ agent:
     ttc: 8.0                 # s: the rule's and the shield's time-to-collision threshold
     front_gap: 5.0           # m
     rear_gap: 3.0            # m
+    change_ttc: null         # s: with a constant, change to a clear lane where the rule at this TTC would; null: never

@@ -32,7 +32,7 @@ from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches
 from safedrive.policies.teacher import Teacher
-from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, Check, check
+from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, Check, Optional, check
 
 
 class TeacherGate(TensorDictModuleBase):
@@ -63,19 +63,25 @@ class KickstartAgent(PPOAgent):
         teacher: the reference policy (a built :class:`~safedrive.policies.teacher.Teacher`).
         warmup_frames: frames of the warm start (the teacher drives; behaviour cloning and value regression).
         kl_coeff: the teacher term's weight when PPO starts, >= 0.
-        kl_decay_frames: frames over which the weight falls linearly to 0 after the warm start (0: no term).
+        kl_decay_frames: frames over which the weight falls linearly to 0 after the warm start (0: no term;
+            ``None``: the weight stays at ``kl_coeff``, so the teacher labels every state the policy visits).
         balance: weight each teacher action's cross-entropy by the inverse of its share of the batch, so that a
             rare action (the teacher's lane changes) counts as much as a common one (its braking).
     """
 
     def __init__(
-        self, teacher: Teacher, warmup_frames: int, kl_coeff: float, kl_decay_frames: int, balance: bool = False
+        self,
+        teacher: Teacher,
+        warmup_frames: int,
+        kl_coeff: float,
+        kl_decay_frames: int | None,
+        balance: bool = False,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
         self.balance = balance
         check("warmup_frames", warmup_frames, NON_NEGATIVE_INT)
-        check("kl_decay_frames", kl_decay_frames, NON_NEGATIVE_INT)
+        check("kl_decay_frames", kl_decay_frames, Optional(NON_NEGATIVE_INT))
         check("kl_coeff", kl_coeff, NON_NEGATIVE)
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames = float(kl_coeff), kl_decay_frames
@@ -99,9 +105,11 @@ class KickstartAgent(PPOAgent):
 
     def kl_weight(self, frames: int) -> float:
         """The teacher term's weight for a batch collected after ``frames`` frames: 0 in the warm start (its
-        losses are others), then ``kl_coeff`` falling linearly to 0 over ``kl_decay_frames``."""
-        if frames < self.warmup_frames or not self.kl_decay_frames:
+        losses are others), then ``kl_coeff`` falling linearly to 0 over ``kl_decay_frames`` (held if ``None``)."""
+        if frames < self.warmup_frames or self.kl_decay_frames == 0:
             return 0.0
+        if self.kl_decay_frames is None:
+            return self.kl_coeff
         return self.kl_coeff * max(0.0, 1.0 - (frames - self.warmup_frames) / self.kl_decay_frames)
 
     def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:

@@ -38,7 +38,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         teacher: Teacher,
         warmup_frames: int,
         kl_coeff: float,
-        kl_decay_frames: int,
+        kl_decay_frames: int | None,
         cost_limit: float,
         cost_gamma: float,
         cost_lambda: float,

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
 from torchrl.envs import ExplorationType
 
 from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
@@ -32,6 +33,7 @@ from safedrive.envs.factory import make_env
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
+from safedrive.policies.teacher import Teacher
 from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 DEFAULT_SEED = 12345
@@ -55,6 +57,7 @@ class EvalSetup:
     name: str | None = None
     ttc: float = 8.0
     constant: str | None = None
+    change_ttc: float | None = None
     shield: bool = False
 
 
@@ -186,19 +189,26 @@ def evaluate_run(run_dir: Path, args: EvalSetup) -> dict[str, Any]:
 
 def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     """A reference policy on the default env config, into ``out_dir/eval.json``: the hand-written rule
-    (:mod:`safedrive.policies.rule`), or with ``--constant`` one meta-action throughout; with ``--shield``, behind the
-    shield variant's shield (``conf/variant/shield.yaml``)."""
+    (:mod:`safedrive.policies.rule`), or with ``--constant`` one meta-action throughout (with ``--change-ttc``, changing
+    lanes where the rule at that threshold would: :class:`~safedrive.policies.teacher.Teacher`); with ``--shield``,
+    behind the shield variant's shield (``conf/variant/shield.yaml``)."""
     cfg = OmegaConf.to_container(composed(["backend=gym", "variant=shield"]), resolve=True)
     env_cfg = cfg["env"]
     out_dir.mkdir(parents=True, exist_ok=True)
     if args.constant is None:
         policy, name = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc), "rule"
-    else:
+    elif args.change_ttc is None:
         policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
+    else:
+        teacher = Teacher(int(env_cfg["config"]["lanes_count"]), args.constant, False, change_ttc=args.change_ttc)
+        policy = TensorDictModule(teacher, in_keys=["observation"], out_keys=["action"])
+        name = f"{args.constant}, lane changes at TTC {args.change_ttc:g} s"
     transforms = deployed_transforms(cfg["variant"], bare=not args.shield)
     variant = f"{name} + shield" if args.shield else name
     ttc = args.ttc if args.constant is None else None
     meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
+    if args.change_ttc is not None:
+        meta["change_ttc"] = args.change_ttc
     result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result

@@ -1,7 +1,8 @@
 """A reference policy as a function of the observation: the teacher of teacher-guided PPO.
 
 It is any reference policy that ``safedrive.evaluate --rule`` runs: the hand-written rule, or a constant
-meta-action, either one behind the time-to-collision shield or not. Like the rule and the shield, it reads the
+meta-action, either one behind the time-to-collision shield or not, and a constant meta-action that changes lanes
+early (``change_ttc``: where the rule at that threshold changes lanes). Like the rule and the shield, it reads the
 flat normalised Kinematics observation alone, so it labels any state the learner visits.
 """
 
@@ -10,9 +11,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from safedrive.config.errors import ConfigError
 from safedrive.envs.highway import META_ACTIONS
-from safedrive.policies.rule import RulePolicy, TTCShield
-from transforms._args import BOOLEAN, OneOf, Optional, check
+from safedrive.policies.rule import LANE_LEFT, LANE_RIGHT, RulePolicy, TTCShield
+from transforms._args import BOOLEAN, NON_NEGATIVE, OneOf, Optional, check
 
 __all__ = ["Teacher"]
 
@@ -30,6 +32,9 @@ class Teacher(nn.Module):
         ttc: the rule's and the shield's time-to-collision threshold, in seconds.
         front_gap: the bumper gap ahead, in metres, under which a lane is not clear.
         rear_gap: ... and behind.
+        change_ttc: with a ``constant``, change to a clear adjacent lane where the rule at this time-to-collision
+            threshold (s) would, before the shield must (its ``ttc``), and keep the constant elsewhere; ``None``:
+            the constant throughout.
 
     Examples:
         >>> obs = torch.zeros(10, 7)
@@ -39,6 +44,12 @@ class Teacher(nn.Module):
         4
         >>> obs[1] = torch.tensor([1.0, 30 / 200, 0.0, -10 / 80, 0.0, 1.0, 0.0])  # TTC 2.5 s ahead
         >>> teacher(obs.flatten()).item()  # the shield overrules SLOWER: LANE_LEFT
+        0
+        >>> obs[1] = torch.tensor([1.0, 45 / 200, 0.0, -2 / 80, 0.0, 1.0, 0.0])  # TTC 20 s: safe for the shield
+        >>> teacher(obs.flatten()).item()
+        4
+        >>> early = Teacher(lanes_count=3, constant="slower", shield=True, change_ttc=25.0)
+        >>> early(obs.flatten()).item()  # 20 s is under 25 s: LANE_LEFT, ahead of the shield
         0
     """
 
@@ -50,19 +61,27 @@ class Teacher(nn.Module):
         ttc: float = 8.0,
         front_gap: float = 5.0,
         rear_gap: float = 3.0,
+        change_ttc: float | None = None,
     ) -> None:
         super().__init__()
         check("constant", constant, Optional(OneOf(META_ACTIONS)))
         check("shield", shield, BOOLEAN)
-        self.constant, self.shield = constant, shield
+        check("change_ttc", change_ttc, Optional(NON_NEGATIVE))
+        if change_ttc is not None and constant is None:
+            raise ConfigError("change_ttc: the rule changes lanes at its own ttc; give it with a constant only")
+        self.constant, self.shield, self.change_ttc = constant, shield, change_ttc
         self.rule = (TTCShield if shield else RulePolicy)(lanes_count, ttc, front_gap, rear_gap)
+        self.planner = None if change_ttc is None else RulePolicy(lanes_count, change_ttc, front_gap, rear_gap)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         """The meta-action indices ``[...]`` (``torch.long``) for observations ``[..., 7 V]``."""
         if self.constant is None:
             return RulePolicy.forward(self.rule, observation)
         action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
+        if self.planner is not None:
+            planned = RulePolicy.forward(self.planner, observation).to(action.device)
+            action = torch.where((planned == LANE_LEFT) | (planned == LANE_RIGHT), planned, action)
         return self.rule(observation, action) if self.shield else action.to(observation.device)
 
     def extra_repr(self) -> str:
-        return f"constant={self.constant}, shield={self.shield}"
+        return f"constant={self.constant}, shield={self.shield}, change_ttc={self.change_ttc}"

@@ -1,0 +1,76 @@
+"""The teacher that changes lanes early (``change_ttc``): its decisions on hand-built observations, its identity
+with the plain teacher at the shield's own threshold on real env states, and its reference evaluation."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from conftest import TINY_ENVPOOL, assert_one_line_error, compose_cfg, env_of
+from tensordict.nn import TensorDictModule
+from test_rule import LANES, A, observation
+
+from safedrive.config.errors import ConfigError
+from safedrive.evaluate import main as evaluate
+from safedrive.policies.teacher import Teacher
+
+# bumper gap 40 m, closing at 2 m/s: a time to collision of 20 s, far above the shield's 8 s
+FAR_SLOW = (45.0, 0.0, -2.0)
+
+
+def early(change_ttc: float | None, shield: bool = True) -> Teacher:
+    return Teacher(LANES, constant="slower", shield=shield, change_ttc=change_ttc)
+
+
+@pytest.mark.parametrize(
+    "others, lane, change_ttc, expected",
+    [
+        ((FAR_SLOW,), 1, None, "SLOWER"),  # the plain teacher waits for the shield
+        ((FAR_SLOW,), 1, 15.0, "SLOWER"),  # 20 s is not under 15 s
+        ((FAR_SLOW,), 1, 25.0, "LANE_LEFT"),  # 20 s is under 25 s, and the left lane is clear
+        ((FAR_SLOW, (2.0, -4.0, 0.0)), 1, 25.0, "LANE_RIGHT"),  # a car alongside on the left
+        ((FAR_SLOW, (2.0, -4.0, 0.0), (-6.0, 4.0, 0.0)), 1, 25.0, "SLOWER"),  # both sides blocked: keep braking
+        ((FAR_SLOW, (50.0, -4.0, -2.0)), 1, 25.0, "LANE_RIGHT"),  # the left lane's own slow car: 22.5 s
+        ((), 1, 25.0, "SLOWER"),  # an empty road: the constant
+        (((25.0, 0.0, -10.0),), 2, 25.0, "LANE_LEFT"),  # TTC 2 s in the right lane: the early change, the shield's
+    ],
+)
+def test_early_lane_changes_by_hand(others, lane, change_ttc, expected):
+    assert A[expected] == early(change_ttc)(observation(*others, lane=lane)).item()
+
+
+def test_at_the_shields_threshold_it_is_the_plain_teacher_on_real_states():
+    """The rule at the shield's own ttc changes lanes exactly where the shield overrules SLOWER with a lane
+    change, so ``change_ttc=8`` (the shield's ``ttc``) is the plain teacher, state for state; 20 s is not."""
+    cfg = compose_cfg(*TINY_ENVPOOL)
+    env = env_of(cfg, seed=4)
+    plain = early(None)
+    states = env.rollout(60, TensorDictModule(plain, ["observation"], ["action"]), break_when_any_done=False)
+    env.close()
+    observations = states["observation"].reshape(-1, 70)
+    torch.testing.assert_close(early(8.0)(observations), plain(observations))
+    assert (early(20.0)(observations) != plain(observations)).any()
+
+
+def test_bad_change_ttc_is_one_line():
+    assert_one_line_error(
+        ["variant=kickstart", "variant.agent.teacher.change_ttc=-2"], "variant.agent.teacher.change_ttc=-2 is not"
+    )
+    with pytest.raises(ConfigError, match="give it with a constant only"):
+        Teacher(LANES, constant=None, change_ttc=20.0)
+
+
+def test_the_early_teacher_is_a_reference_of_evaluate(tmp_path, capsys):
+    """``--change-ttc`` at the shield's ttc gives the plain reference's episodes, number for number; at 20 s it
+    proposes lane changes of its own."""
+    common = ["--rule", "--constant", "slower", "--shield", "--episodes", "6", "--num-envs", "3"]
+    [plain] = evaluate([str(tmp_path / "plain"), *common])
+    [same] = evaluate([str(tmp_path / "same"), *common, "--change-ttc", "8"])
+    assert same["metrics"] == plain["metrics"] and same["variant"] == "slower, lane changes at TTC 8 s + shield"
+    [far] = evaluate([str(tmp_path / "far"), *common, "--change-ttc", "20"])
+    assert json.loads((tmp_path / "far" / "eval.json").read_text())["change_ttc"] == 20.0
+    assert far["action_shares"]["SLOWER"] < 1.0 == plain["action_shares"]["SLOWER"]
+    with pytest.raises(SystemExit) as info:
+        evaluate([str(tmp_path), "--rule", "--change-ttc", "20"])
+    assert info.value.code == 2 and "give --rule --constant as well" in capsys.readouterr().err
