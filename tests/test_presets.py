@@ -41,5 +41,6 @@ def test_the_kickstart_preset_is_the_measured_command_line():
     ]
     assert plain(compose_cfg("+experiment=driver_kickstart")) == plain(compose_cfg(*measured))
     early = plain(compose_cfg("+experiment=driver_kickstart_early"))
-    assert early == plain(compose_cfg(*measured, "variant.agent.teacher.change_ttc=20"))
-    assert early["variant"]["agent"]["teacher"]["change_ttc"] == 20.0
+    held = ["variant.agent.kl_coeff=50", "variant.agent.kl_decay_frames=null", "variant.agent.teacher.change_ttc=20"]
+    assert early == plain(compose_cfg(*measured, *held))
+    assert early["variant"]["agent"]["kl_decay_frames"] is None
