@@ -21,8 +21,15 @@ ENV = {**os.environ, "WANDB_SILENT": "true"}
 
 
 def train(run_dir: Path, *overrides: str, **popen) -> subprocess.Popen:
+    """The run as a terminal starts it: with Ctrl-C's default action, even where this test process inherited
+    SIGINT ignored (a shell's background job), which its children would inherit in turn."""
     command = [sys.executable, "-m", "safedrive.train", *RUN, "logger=csv", f"hydra.run.dir={run_dir}", *overrides]
+    popen.setdefault("preexec_fn", default_sigint)
     return subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, **popen)
+
+
+def default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def checkpoint_frames(run_dir: Path) -> int:
