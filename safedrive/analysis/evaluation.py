@@ -194,13 +194,14 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     behind the shield variant's shield (``conf/variant/shield.yaml``)."""
     cfg = OmegaConf.to_container(composed(["backend=gym", "variant=shield"]), resolve=True)
     env_cfg = cfg["env"]
+    lanes = int(env_cfg["config"]["lanes_count"])
     out_dir.mkdir(parents=True, exist_ok=True)
     if args.constant is None:
-        policy, name = rule_actor(int(env_cfg["config"]["lanes_count"]), ttc=args.ttc), "rule"
+        policy, name = rule_actor(lanes, ttc=args.ttc), "rule"
     elif args.change_ttc is None:
         policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
     else:
-        teacher = Teacher(int(env_cfg["config"]["lanes_count"]), args.constant, False, change_ttc=args.change_ttc)
+        teacher = Teacher(lanes, args.constant, shield=False, change_ttc=args.change_ttc)
         policy = TensorDictModule(teacher, in_keys=["observation"], out_keys=["action"])
         name = f"{args.constant}, lane changes at TTC {args.change_ttc:g} s"
     transforms = deployed_transforms(cfg["variant"], bare=not args.shield)

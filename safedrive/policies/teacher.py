@@ -79,7 +79,7 @@ class Teacher(nn.Module):
             return RulePolicy.forward(self.rule, observation)
         action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
         if self.planner is not None:
-            planned = RulePolicy.forward(self.planner, observation).to(action.device)
+            planned = self.planner(observation).to(action.device)
             action = torch.where((planned == LANE_LEFT) | (planned == LANE_RIGHT), planned, action)
         return self.rule(observation, action) if self.shield else action.to(observation.device)
 
