@@ -11,6 +11,7 @@ agent:
   kl_coeff: 1.0              # the teacher term's weight when PPO starts
   kl_decay_frames: 100000    # ... falling linearly to 0 over these frames (null: held at kl_coeff)
   balance: false             # weight the teacher's actions by the inverse of their share of each batch
+  aggregate: null            # DAgger: the teacher term on states drawn from the last this many visited; null: the batch's
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield
     _target_: safedrive.policies.teacher.Teacher
     lanes_count: ${env.config.lanes_count}

@@ -12,6 +12,11 @@ policy that ``safedrive.evaluate --rule`` runs. The agent then trains in two pha
   ``-log pi(a_teacher | s)`` on the states the policy visits. The weight ``w`` falls linearly from ``kl_coeff``
   to 0 over ``kl_decay_frames``; at 0 the loss is plain PPO's.
 
+With ``aggregate`` (DAgger, Ross et al. 2011), every batch's states join a dataset of the last ``aggregate``
+states visited, each with the teacher's action (:class:`~safedrive.agents.aggregate.Aggregate`), and the teacher
+term of each minibatch (the warm start's cloning too) is computed on as many states drawn from it, not on the
+minibatch's own. The policy then keeps imitating the teacher on the states its earlier selves visited.
+
 Every batch logs ``kickstart/kl_weight``, ``kickstart/agreement`` (the share of the batch's states where the
 policy's most likely action is the teacher's, before the update), ``kickstart/teacher_share`` (the share of its
 executed actions that are the teacher's: 1 in the warm start), ``kickstart/warm`` and ``loss/teacher`` (the
@@ -28,11 +33,12 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
+from safedrive.agents.aggregate import Aggregate
 from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches
 from safedrive.policies.teacher import Teacher
-from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, Check, Optional, check
+from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE_INT, Check, Optional, check
 
 
 class TeacherGate(TensorDictModuleBase):
@@ -67,6 +73,8 @@ class KickstartAgent(PPOAgent):
             ``None``: the weight stays at ``kl_coeff``, so the teacher labels every state the policy visits).
         balance: weight each teacher action's cross-entropy by the inverse of its share of the batch, so that a
             rare action (the teacher's lane changes) counts as much as a common one (its braking).
+        aggregate: DAgger: the teacher term on states drawn from the last ``aggregate`` states visited (with
+            their teacher actions), >= 1; ``None``: on each minibatch's own states.
     """
 
     def __init__(
@@ -76,10 +84,13 @@ class KickstartAgent(PPOAgent):
         kl_coeff: float,
         kl_decay_frames: int | None,
         balance: bool = False,
+        aggregate: int | None = None,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
         self.balance = balance
+        check("aggregate", aggregate, Optional(POSITIVE_INT))
+        self.aggregate_size, self.aggregate = aggregate, None
         check("warmup_frames", warmup_frames, NON_NEGATIVE_INT)
         check("kl_decay_frames", kl_decay_frames, Optional(NON_NEGATIVE_INT))
         check("kl_coeff", kl_coeff, NON_NEGATIVE)
@@ -92,6 +103,8 @@ class KickstartAgent(PPOAgent):
         super().build(obs_dim, n_actions, ppo, model, device)
         self.teacher = self.teacher.to(device)
         self.gate = TeacherGate(self.actor, self.teacher).to(device)
+        if self.aggregate_size is not None:
+            self.aggregate = Aggregate(self.aggregate_size, obs_dim, device)
         self.gate.warm.fill_(self.warm)
 
     @property
@@ -113,7 +126,10 @@ class KickstartAgent(PPOAgent):
         return self.kl_coeff * max(0.0, 1.0 - (frames - self.warmup_frames) / self.kl_decay_frames)
 
     def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:
-        """The cross-entropy of the policy toward the teacher's actions on ``batch``."""
+        """The cross-entropy of the policy toward the teacher's actions on ``batch``, or, with ``aggregate``, on
+        as many states drawn from the aggregated dataset."""
+        if self.aggregate is not None:
+            batch = self.aggregate.sample(batch.shape[0])
         logits = policy_logits(self.actor, batch)
         return nn.functional.cross_entropy(logits, batch["teacher_action"], weight=self.class_weights)
 
@@ -137,6 +153,8 @@ class KickstartAgent(PPOAgent):
             agreement = (logits.argmax(-1) == teacher_action).float().mean()
             driven = (data["action"].reshape(-1) == teacher_action).float().mean()
         weight, warm = self.kl_weight(self.frames), self.warm
+        if self.aggregate is not None:
+            self.aggregate.add(data["observation"], data["teacher_action"])
         self.set_class_weights(data["teacher_action"], logits.shape[-1])
         if warm:
             metrics = self.warm_update(data)
@@ -181,9 +199,14 @@ class KickstartAgent(PPOAgent):
         }
 
     def state_dict(self) -> dict[str, Any]:
-        return {**super().state_dict(), "kickstart": {"frames": self.frames}}
+        kickstart: dict[str, Any] = {"frames": self.frames}
+        if self.aggregate is not None:
+            kickstart["aggregate"] = self.aggregate.state_dict()
+        return {**super().state_dict(), "kickstart": kickstart}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         super().load_state_dict(state)
         self.frames = int(state["kickstart"]["frames"])
+        if self.aggregate is not None:
+            self.aggregate.load_state_dict(state["kickstart"]["aggregate"])
         self.gate.warm.fill_(self.warm)

@@ -31,6 +31,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         cost_lambda: as :class:`~safedrive.agents.lagrangian.LagrangianAgent`.
         multiplier: as :class:`~safedrive.agents.lagrangian.LagrangianAgent`.
         balance: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        aggregate: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
     def __init__(
@@ -44,6 +45,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         cost_lambda: float,
         multiplier: Mapping[str, Any],
         balance: bool = False,
+        aggregate: int | None = None,
     ) -> None:
-        KickstartAgent.__init__(self, teacher, warmup_frames, kl_coeff, kl_decay_frames, balance)
+        KickstartAgent.__init__(self, teacher, warmup_frames, kl_coeff, kl_decay_frames, balance, aggregate)
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

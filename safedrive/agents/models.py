@@ -20,7 +20,7 @@ from torch import nn
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 
 from safedrive.config.saved import OLD_MODEL
-from safedrive.envs.highway import FEATURES
+from safedrive.envs.highway import FEATURES, MAX_SPEED, VEHICLE_LENGTH
 
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 
@@ -64,6 +64,29 @@ class RunningNorm(nn.Module):
         return ((x - self.mean) / (self.var + self.eps).sqrt()).clamp(-self.clip, self.clip)
 
 
+def closing_rate(rows: torch.Tensor) -> torch.Tensor:
+    """``[..., V, 1]``: each other vehicle's inverse time to collision with the ego, in 1/s (0 for the ego's row).
+
+    That is the speed at which the two close, over the bumper gap between them along the road (at least 1 m),
+    for a vehicle ahead (closing when it is slower) or behind (when it is faster); negative when they part, and
+    clipped to ``[-1, 1]``. A time to collision is a ratio, which a ReLU network can only approximate piecewise;
+    its inverse is bounded and is 0 for a vehicle that keeps its distance. The rows are normalised Kinematics
+    rows (``x`` over ``+-5 MAX_SPEED``, ``vx`` over ``+-2 MAX_SPEED``, the others relative to the ego).
+
+    Examples:
+        >>> rows = torch.zeros(3, 7)
+        >>> rows[1, 1], rows[1, 3] = 25 / 200, -10 / 80  # 25 m ahead (a 20 m gap), 10 m/s slower
+        >>> rows[2, 1], rows[2, 3] = -10 / 200, 5 / 80  # 10 m behind (a 5 m gap), 5 m/s faster
+        >>> [round(v, 3) for v in closing_rate(rows)[:, 0].tolist()]
+        [0.0, 0.5, 1.0]
+    """
+    dx, dvx = rows[..., 1] * 5 * MAX_SPEED, rows[..., 3] * 2 * MAX_SPEED
+    gap = (dx.abs() - VEHICLE_LENGTH).clamp_min(1.0)
+    rate = (torch.where(dx > 0, -dvx, dvx) / gap).clamp(-1.0, 1.0)
+    rate[..., 0] = 0.0
+    return rate.unsqueeze(-1)
+
+
 class EgoAttention(nn.Module):
     """Ego-attention over the vehicle rows of a flat Kinematics observation (Leurent and Mercat 2019).
 
@@ -82,6 +105,7 @@ class EgoAttention(nn.Module):
         hidden_sizes: the head MLP's hidden widths.
         activation: ``relu``, ``tanh`` or ``elu``.
         obs_norm: standardise each feature by running statistics over all present and absent rows.
+        closing: append each row's :func:`closing_rate` (an inverse time to collision) to its features.
 
     Examples:
         >>> net = EgoAttention(7, 5, embed_sizes=[16], heads=2, depth=1, hidden_sizes=[16], activation="relu")
@@ -103,13 +127,15 @@ class EgoAttention(nn.Module):
         hidden_sizes: Sequence[int],
         activation: str,
         obs_norm: bool = False,
+        closing: bool = False,
     ) -> None:
         super().__init__()
-        self.n_features = n_features
+        self.n_features, self.closing = n_features, closing
         width, act = embed_sizes[-1], ACTIVATIONS[activation]
-        self.norm = RunningNorm(n_features) if obs_norm else None
+        row_width = n_features + int(closing)
+        self.norm = RunningNorm(row_width) if obs_norm else None
         self.embed = MLP(
-            in_features=n_features,
+            in_features=row_width,
             out_features=width,
             num_cells=list(embed_sizes[:-1]),
             activation_class=act,
@@ -118,9 +144,15 @@ class EgoAttention(nn.Module):
         self.attention = nn.ModuleList(nn.MultiheadAttention(width, heads, batch_first=True) for _ in range(depth))
         self.head = MLP(in_features=width, out_features=out, num_cells=list(hidden_sizes), activation_class=act)
 
+    def rows(self, observation: torch.Tensor) -> torch.Tensor:
+        """``[N, V, F]``: the vehicle rows of flat observations ``[..., V n_features]``, with the closing rate
+        appended if ``closing``; what the normalisation's statistics and the embedding see."""
+        rows = observation.reshape(-1, observation.shape[-1] // self.n_features, self.n_features)
+        return torch.cat([rows, closing_rate(rows)], dim=-1) if self.closing else rows
+
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         batch = observation.shape[:-1]
-        rows = observation.reshape(-1, observation.shape[-1] // self.n_features, self.n_features)
+        rows = self.rows(observation)
         absent = rows[..., 0] < 0.5
         absent[:, 0] = False  # the ego is always a key, so no row of the softmax is empty
         if self.norm is not None:
@@ -136,7 +168,7 @@ class EgoAttention(nn.Module):
 def model_keys(model: Any) -> dict[str, Any]:
     """A model config (the schema's dataclass or a saved mapping) as a plain dict, the MLP's keys filled in."""
     keys = dict(model) if isinstance(model, Mapping) else dict(vars(model))
-    return {**OLD_MODEL, "obs_norm": False, **keys}
+    return {**OLD_MODEL, "obs_norm": False, "closing": False, **keys}
 
 
 def network(obs_dim: int, out: int, model: Any) -> nn.Module:
@@ -146,7 +178,7 @@ def network(obs_dim: int, out: int, model: Any) -> nn.Module:
     if keys["name"] == "attention":
         return EgoAttention(
             len(FEATURES), out, keys["embed_sizes"], keys["heads"], keys["depth"], keys["hidden_sizes"],
-            keys["activation"], keys["obs_norm"],
+            keys["activation"], keys["obs_norm"], keys["closing"],
         )  # fmt: skip
     net = MLP(in_features=obs_dim, out_features=out, num_cells=list(keys["hidden_sizes"]), activation_class=act)
     return nn.Sequential(RunningNorm(obs_dim), net) if keys["obs_norm"] else net
@@ -155,6 +187,19 @@ def network(obs_dim: int, out: int, model: Any) -> nn.Module:
 def norms(*modules: nn.Module) -> list[RunningNorm]:
     """The :class:`RunningNorm` layers inside ``modules``."""
     return [layer for module in modules for layer in module.modules() if isinstance(layer, RunningNorm)]
+
+
+def update_norms(modules: Sequence[nn.Module], observation: torch.Tensor) -> None:
+    """Shows flat observations to every :class:`RunningNorm` inside ``modules``, as each sees its input: an
+    MLP's the flat observation, an :class:`EgoAttention`'s its vehicle rows (closing rates included)."""
+    attention = [layer for module in modules for layer in module.modules() if isinstance(layer, EgoAttention)]
+    inside = {id(layer.norm) for layer in attention}
+    for layer in attention:
+        if layer.norm is not None:
+            layer.norm.update(layer.rows(observation))
+    for norm in norms(*modules):
+        if id(norm) not in inside:
+            norm.update(observation)
 
 
 def make_actor(obs_dim: int, n_actions: int, model: Any) -> ProbabilisticActor:

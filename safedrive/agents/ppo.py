@@ -16,7 +16,7 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from safedrive.agents.guards import check_finite, check_loss, compute_losses
-from safedrive.agents.models import make_actor, make_critic, model_keys, norms
+from safedrive.agents.models import make_actor, make_critic, model_keys, update_norms
 from safedrive.analysis.metric_names import LOSS_METRICS
 
 # What ClipPPOLoss and a cost critic read from a minibatch; the batch's other entries are not indexed.
@@ -164,8 +164,7 @@ class PPOAgent:
     def update_norms(self, data: TensorDictBase) -> None:
         """With ``model.obs_norm``: the batch's observations into the running statistics, after the update (so
         that the batch was collected and trained on with the same ones)."""
-        for norm in norms(*(m for m in self.modules.values() if isinstance(m, torch.nn.Module))):
-            norm.update(data["observation"])
+        update_norms([m for m in self.modules.values() if isinstance(m, torch.nn.Module)], data["observation"])
 
     def state_dict(self) -> dict[str, Any]:
         return {name: module.state_dict() for name, module in self.modules.items()}

@@ -142,12 +142,13 @@ class ModelConfig:
     embed_sizes: list[int] = field(default_factory=list)
     heads: int = 0
     depth: int = 0
+    closing: bool = False  # each vehicle row's closing rate (an inverse time to collision) as a feature
 
     def __post_init__(self) -> None:
         check_table(self, "model", {"name": OneOf(ENCODERS), "activation": OneOf(ACTIVATIONS)})
         widths(self.hidden_sizes, "model.hidden_sizes")
         if self.name == "mlp":
-            for key, unused in (("embed_sizes", []), ("heads", 0), ("depth", 0)):
+            for key, unused in (("embed_sizes", []), ("heads", 0), ("depth", 0), ("closing", False)):
                 value = getattr(self, key)
                 require(value == unused, f"model.{key}", value, f"{unused} with model.name=mlp (an attention key)")
             return
