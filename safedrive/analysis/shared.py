@@ -1,0 +1,64 @@
+"""Crashes shared with a reference policy on the same evaluation episodes, and McNemar's exact test.
+
+Two ``eval.json`` files of ``safedrive.evaluate`` on the same episodes (the same eval seed, episode count,
+backend and envs) pair up episode by episode. An episode crashes if it holds at least one collision. A student
+that copies its teacher crashes where the teacher does; one that beats it avoids some of the teacher's crashes.
+McNemar's exact test asks whether the two policies' crashing episodes differ by more than chance: under the null
+hypothesis each discordant episode (one policy crashes, the other does not) is a fair coin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from scipy import stats
+
+# what must match for two evaluations to hold the same episodes
+SAME_EPISODES = ("eval_seed", "episodes", "backend", "num_envs")
+
+
+def crashing(evaluation: Mapping[str, Any]) -> list[bool]:
+    """Per episode, in ``per_episode`` order: whether it held a collision."""
+    return [count > 0 for count in evaluation["per_episode"]["collisions"]]
+
+
+def mcnemar_p(only_a: int, only_b: int) -> float:
+    """McNemar's exact two-sided p-value for ``only_a`` and ``only_b`` discordant pairs (1 when there are none).
+
+    Examples:
+        >>> mcnemar_p(0, 0), round(mcnemar_p(7, 0), 4), round(mcnemar_p(3, 3), 4)
+        (1.0, 0.0156, 1.0)
+    """
+    if only_a + only_b == 0:
+        return 1.0
+    return float(stats.binomtest(only_a, only_a + only_b, 0.5).pvalue)
+
+
+def shared_crashes(reference: Mapping[str, Any], run: Mapping[str, Any]) -> dict[str, Any]:
+    """The crashing episodes of ``run`` against ``reference``'s: both, the run's alone, the reference's alone,
+    and McNemar's p. Raises ``ValueError`` unless the two were evaluated on the same episodes.
+
+    Examples:
+        >>> ref = {"eval_seed": 1, "episodes": 4, "backend": "envpool", "num_envs": 2,
+        ...        "per_episode": {"collisions": [1, 0, 2, 0]}}
+        >>> run = ref | {"per_episode": {"collisions": [1, 1, 0, 0]}}
+        >>> {k: v for k, v in shared_crashes(ref, run).items() if k != "p_mcnemar"}
+        {'episodes': 4, 'both': 1, 'run_only': 1, 'reference_only': 1, 'neither': 1}
+    """
+    for key in SAME_EPISODES:
+        if reference.get(key) != run.get(key):
+            raise ValueError(f"not the same episodes: {key} is {reference.get(key)!r} and {run.get(key)!r}")
+    ref, own = crashing(reference), crashing(run)
+    if len(ref) != len(own):
+        raise ValueError(f"not the same episodes: {len(ref)} and {len(own)} per-episode rows")
+    pairs = list(zip(ref, own, strict=True))
+    run_only, reference_only = pairs.count((False, True)), pairs.count((True, False))
+    return {
+        "episodes": len(pairs),
+        "both": pairs.count((True, True)),
+        "run_only": run_only,
+        "reference_only": reference_only,
+        "neither": pairs.count((False, False)),
+        "p_mcnemar": mcnemar_p(run_only, reference_only),
+    }
