@@ -1,5 +1,6 @@
 """The experiment presets: what +experiment=driver changes against Table 1 is what the README's table says, and
-+experiment=driver_kickstart and driver_kickstart_early are the command lines that docs/safety/driver.md measured."""
++experiment=driver_kickstart, driver_kickstart_early and driver_kickstart_dagger are the command lines that
+docs/safety/driver.md measured."""
 
 from __future__ import annotations
 
@@ -44,3 +45,7 @@ def test_the_kickstart_preset_is_the_measured_command_line():
     held = ["variant.agent.kl_coeff=50", "variant.agent.kl_decay_frames=null", "variant.agent.teacher.change_ttc=20"]
     assert early == plain(compose_cfg(*measured, *held))
     assert early["variant"]["agent"]["kl_decay_frames"] is None
+    wide = ["model.embed_sizes=[128,128]", "model.heads=4", "model.hidden_sizes=[128,128]"]
+    dagger = plain(compose_cfg("+experiment=driver_kickstart_dagger"))
+    assert dagger == plain(compose_cfg(*measured, *held, *wide, "variant.agent.aggregate=300000"))
+    assert dagger["variant"]["agent"]["aggregate"] == dagger["ppo"]["total_frames"]  # every state it visits
