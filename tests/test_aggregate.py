@@ -30,7 +30,7 @@ AGGREGATE = [
 def test_the_ring_by_hand():
     ring = Aggregate(capacity=4, obs_dim=1, device=CPU)
     ring.add(torch.tensor([[10.0], [11.0], [12.0]]), torch.tensor([0, 1, 2]))
-    assert len(ring) == 3 and int(ring.added) == 3
+    assert len(ring) == 3 and int(ring.added) == 3 and ring.labels().tolist() == [0, 1, 2]  # the filled slots
     # only the filled slots are drawn: never the fourth, still zero
     assert set(ring.sample(200, torch.Generator().manual_seed(1))["teacher_action"].tolist()) == {0, 1, 2}
     ring.add(torch.tensor([[13.0], [14.0]]), torch.tensor([3, 4]))  # slot 3, then over the oldest (slot 0)

@@ -55,6 +55,10 @@ class Aggregate(nn.Module):
         self.teacher_action[slots] = teacher_action[count - kept :].to(torch.long)
         self.added += count
 
+    def labels(self) -> torch.Tensor:
+        """The teacher actions of the states held, in slot order."""
+        return self.teacher_action[: len(self)]
+
     def sample(self, size: int, generator: torch.Generator | None = None) -> TensorDict:
         """``size`` states drawn uniformly, with replacement, with their teacher actions."""
         index = torch.randint(len(self), (size,), generator=generator, device=self.observation.device)

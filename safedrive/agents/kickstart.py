@@ -155,7 +155,8 @@ class KickstartAgent(PPOAgent):
         weight, warm = self.kl_weight(self.frames), self.warm
         if self.aggregate is not None:
             self.aggregate.add(data["observation"], data["teacher_action"])
-        self.set_class_weights(data["teacher_action"], logits.shape[-1])
+        labels = data["teacher_action"] if self.aggregate is None else self.aggregate.labels()
+        self.set_class_weights(labels, logits.shape[-1])  # over what the teacher term is drawn from
         if warm:
             metrics = self.warm_update(data)
         else:
