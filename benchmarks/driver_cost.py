@@ -26,7 +26,6 @@ CONFIGS = {
     "Table 1 PPO (MLP)": [],
     "driver (MLP)": ["+experiment=driver"],
     "driver, model=attention": ["+experiment=driver", "model=attention"],
-    "driver, model=attention, ppo.compile=true": ["+experiment=driver", "model=attention", "ppo.compile=true"],
     "driver, variant=kickstart": ["+experiment=driver", "variant=kickstart"],
     "+experiment=driver_kickstart": ["+experiment=driver_kickstart"],
 }
