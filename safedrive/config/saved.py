@@ -1,8 +1,9 @@
 """A run's saved config (``config.yaml``, and the copy in its checkpoint), read back as today's safedrive reads it.
 
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
-old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, and runs written
-before ``ppo.lr_schedule`` trained at a constant rate. :func:`upgrade` maps those ``_target_`` paths to today's
+old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
+before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing`` and a kickstart
+agent's ``aggregate`` trained without them. :func:`upgrade` maps those ``_target_`` paths to today's
 and fills in the missing keys as those runs had them, so that old runs still evaluate, resume and report; every
 reader of a saved config goes through it.
 
@@ -12,6 +13,10 @@ reader of a saved config goes through it.
 'mlp'
 >>> upgrade({"ppo": {"lr": 0.001}})["ppo"]
 {'lr': 0.001, 'lr_schedule': 'constant', 'lr_final': 0.0}
+>>> upgrade({"model": {"name": "attention", "heads": 2}})["model"]
+{'closing': False, 'name': 'attention', 'heads': 2}
+>>> upgrade({"variant": {"agent": {"_target_": "safedrive.agents.kickstart.KickstartAgent"}}})["variant"]["agent"]
+{'aggregate': None, '_target_': 'safedrive.agents.kickstart.KickstartAgent'}
 >>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
 {'ppo.lr': 0.001, 'ppo.gamma': 0.98, 'seed': 1}
 """
@@ -37,16 +42,34 @@ OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 # The keys the ppo node gained with the learning-rate schedule, as every run before them trained: constant.
 OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 
+# Keys added later with a default that is how every run before them trained: the attention's closing-rate
+# feature (off) and the kickstart agents' aggregated dataset (none).
+OLD_MODEL_CLOSING = {"closing": False}
+OLD_KICKSTART = {"aggregate": None}
+KICKSTART_AGENTS = ("safedrive.agents.kickstart.", "safedrive.agents.kickstart_lagrangian.")
+
 
 def upgrade(config: Any) -> Any:
     """A plain saved config (nested dicts and lists) with every moved ``_target_`` path replaced by today's, a
-    model node that predates ``model.name`` completed with the MLP's keys, and a ppo node that predates
-    ``ppo.lr_schedule`` with a constant rate."""
+    model node that predates ``model.name`` completed with the MLP's keys, a ppo node that predates
+    ``ppo.lr_schedule`` with a constant rate, and the keys added since with how runs before them trained
+    (``model.closing`` false, a kickstart agent's ``aggregate`` null)."""
     config = _targets(config)
     if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping) and "name" not in config["model"]:
         config = {**config, "model": {**config["model"], **OLD_MODEL}}
     if isinstance(config, Mapping) and isinstance(config.get("ppo"), Mapping) and "lr_schedule" not in config["ppo"]:
         config = {**config, "ppo": {**config["ppo"], **OLD_PPO}}
+    if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping):
+        config = {**config, "model": {**OLD_MODEL_CLOSING, **config["model"]}}
+    return _old_agent(config)
+
+
+def _old_agent(config: Any) -> Any:
+    """A kickstart agent node saved before ``aggregate`` existed, completed with ``aggregate: null``."""
+    variant = config.get("variant") if isinstance(config, Mapping) else None
+    agent = variant.get("agent") if isinstance(variant, Mapping) else None
+    if isinstance(agent, Mapping) and str(agent.get("_target_", "")).startswith(KICKSTART_AGENTS):
+        return {**config, "variant": {**variant, "agent": {**OLD_KICKSTART, **agent}}}
     return config
 
 
