@@ -82,7 +82,10 @@ def group_runs(runs: Sequence[Run], eval_file: str, named: Mapping[Path, str] | 
     names = labels(runs)
     for run in runs:
         for directory, label in (named or {}).items():
-            if run.path.resolve().is_relative_to(directory.resolve()):
+            # as given (a directory of links to runs elsewhere) or as resolved
+            if run.path.absolute().is_relative_to(directory.absolute()) or run.path.resolve().is_relative_to(
+                directory.resolve()
+            ):
                 names[run.path] = label
     order = {name: i for i, name in enumerate(plots.variants.registry())}
     groups: dict[str, list[Run]] = {}
