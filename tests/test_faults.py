@@ -27,7 +27,11 @@ from safedrive.report import read_scalars
 from safedrive.training import checkpoint
 from safedrive.training.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 
-NAMED = {"variant": {"name": "baseline"}, "model": {"name": "mlp"}, "ppo": {"lr_schedule": "constant"}}
+NAMED = {
+    "variant": {"name": "baseline"},
+    "model": {"name": "mlp", "closing": False},
+    "ppo": {"lr_schedule": "constant"},
+}
 CONFIG = {key: NAMED.get(key, {}) for key in CONFIG_KEYS} | {"seed": 1}
 
 

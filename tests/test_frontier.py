@@ -46,6 +46,11 @@ def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     assert (tmp_path / "learning.png").stat().st_size > 10_000
     named = build([sweep], tmp_path / "named", "eval.json", named={sweep: "all six"})
     assert "| all six | 6 | " in named  # the runs under the directory, as one config
+    linked = tmp_path / "linked"  # a directory of links to runs elsewhere names them too
+    linked.mkdir()
+    for run in sorted(p for p in sweep.iterdir() if (p / "checkpoint.pt").is_file())[:2]:
+        (linked / run.name).symlink_to(run)
+    assert "| two linked | 2 | " in build([linked], tmp_path / "linked_out", "eval.json", named={linked: "two linked"})
 
 
 def test_configs_of_one_variant_are_told_apart_by_the_keys_they_differ_in(tmp_path):
