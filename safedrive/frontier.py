@@ -15,7 +15,8 @@ is one sample. It writes:
 - ``lambda.png``: lambda against frames for the lagrangian configs (mean over seeds, 95% band);
 - ``frontier.md``: the table (mean [95% CI] over seeds; the frames trained and the training wall time, from each
   run's last ``perf/fps``), the tests against the baseline (Welch, Holm over the
-  configs), the crash attribution and the action shares.
+  configs), the crash attribution, the action shares, and for each reference evaluated on the runs' episodes
+  the crashing episodes each run shares with it (``safedrive.analysis.shared``, McNemar's exact test).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from omegaconf import OmegaConf
 from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
 from safedrive.analysis.learning import learning_section, read_references
+from safedrive.analysis.shared import shared_section
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError, OneLineParser
@@ -194,6 +196,8 @@ def build(
         "Crash attribution (from each crash's last observation) and action shares:",
         "",
         *behaviour(groups, eval_file),
+        "",
+        *shared_section(groups, eval_file, references),
     ]
     lagrangian = {name: g for name, g in groups.items() if any("lagrangian/lambda" in r.scalars for r in g)}
     if lagrangian:

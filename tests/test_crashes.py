@@ -1,5 +1,5 @@
-"""safedrive.crashes: crashing episodes paired with a reference's on the same episodes, McNemar's exact test by
-hand, and one-line refusals of evaluations that hold other episodes."""
+"""Crashing episodes paired with a reference's on the same episodes (safedrive.analysis.shared, and its section
+of frontier.md): McNemar's exact test by hand, and refusals of evaluations that hold other episodes."""
 
 from __future__ import annotations
 
@@ -7,10 +7,9 @@ import json
 from pathlib import Path
 
 import pytest
-import torch
 
-from safedrive import crashes
-from safedrive.analysis.shared import mcnemar_p, shared_crashes
+from safedrive.analysis.shared import mcnemar_p, shared_crashes, shared_section
+from safedrive.report import Run
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "safety" / "driver" / "early" / "references"
 EPISODES = {"eval_seed": 12345, "episodes": 6, "backend": "envpool", "num_envs": 2}
@@ -18,14 +17,6 @@ EPISODES = {"eval_seed": 12345, "episodes": 6, "backend": "envpool", "num_envs":
 
 def evaluation(collisions: list[int], **changed: object) -> dict:
     return EPISODES | changed | {"per_episode": {"collisions": collisions}}
-
-
-def run_dir(root: Path, name: str, collisions: list[int], **changed: object) -> Path:
-    run = root / name
-    run.mkdir(parents=True)
-    torch.save({}, run / "checkpoint.pt")  # what marks a run directory
-    (run / "eval.json").write_text(json.dumps(evaluation(collisions, **changed)))
-    return run
 
 
 def test_mcnemar_by_hand():
@@ -63,31 +54,15 @@ def test_other_episodes_are_refused(key, value):
         shared_crashes(evaluation([0] * 6), evaluation([0] * 6, **{key: value}))
 
 
-def test_the_cli_prints_a_row_per_run_and_writes_json(tmp_path, capsys):
-    reference = tmp_path / "reference.json"
-    reference.write_text(json.dumps(evaluation([1, 1, 0, 0, 0, 0])))
-    sweep = tmp_path / "sweep"
-    run_dir(sweep, "0_seed1", [1, 1, 1, 0, 0, 0])
-    run_dir(sweep, "1_seed2", [0, 1, 0, 0, 0, 0])
-    out = tmp_path / "shared.json"
-    assert crashes.main([str(reference), str(sweep), "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
-    assert f"| {sweep / '0_seed1'} | 2 | 1 | 0 | 1 |" in printed
-    assert f"| {sweep / '1_seed2'} | 1 | 0 | 1 | 1 |" in printed
-    written = json.loads(out.read_text())["runs"]
-    assert written[str(sweep / "0_seed1")]["run_only"] == 1 and written[str(sweep / "1_seed2")]["reference_only"] == 1
-
-
-def test_the_cli_refuses_in_one_line(tmp_path, capsys):
-    reference = tmp_path / "reference.json"
-    reference.write_text(json.dumps(evaluation([0] * 6)))
-    run = run_dir(tmp_path, "run", [0] * 6, eval_seed=777)
-    assert crashes.main([str(reference), str(run)]) == 2
-    error = capsys.readouterr().err
-    assert error == "error: not the same episodes: eval_seed is 12345 and 777\n"
-    (run / "eval.json").unlink()
-    assert crashes.main([str(reference), str(run)]) == 2
-    assert capsys.readouterr().err.startswith("error: --eval=eval.json is not allowed; ")
-    with pytest.raises(SystemExit) as info:
-        crashes.main([str(tmp_path / "missing.json"), str(run)])
-    assert info.value.code == 2
+def test_the_frontier_section_pairs_each_run_with_each_reference_on_its_episodes(tmp_path):
+    runs = [
+        Run(tmp_path / "0_seed1", "kickstart", 1, {}, {"eval.json": evaluation([1, 1, 1, 0, 0, 0])}),
+        Run(tmp_path / "1_seed2", "kickstart", 2, {}, {"eval.json": evaluation([0, 1, 0, 0, 0, 0])}),
+    ]
+    teacher = evaluation([1, 1, 0, 0, 0, 0], variant="teacher")
+    elsewhere = evaluation([0] * 6, variant="other", eval_seed=777)  # other episodes: no section
+    lines = shared_section({"student": runs}, "eval.json", [teacher, elsewhere])
+    assert lines[0].startswith("Crashing episodes against teacher (reference) on the same 6 episodes")
+    assert "| student | 0_seed1 | 2 | 1 | 0 | 1 |" in lines and "| student | 1_seed2 | 1 | 0 | 1 | 1 |" in lines
+    assert not any("other" in line for line in lines)
+    assert shared_section({"student": runs}, "eval.json", [elsewhere]) == []

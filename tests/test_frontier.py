@@ -43,6 +43,8 @@ def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     rule = json.loads(rule_eval[0].read_text())["metrics"]
     line = f"- reference rule (8 episodes, eval seed 12345): env return {rule['env_return']['mean']:.1f}, "
     assert text.count(line) == 2 and "![learning curves](learning.png)" in text  # a line per reference
+    # the rule's 8 episodes are the runs' own: each run's crashing episodes are paired with its, per reference
+    assert text.count("Crashing episodes against rule (reference) on the same 8 episodes") == 2
     assert (tmp_path / "learning.png").stat().st_size > 10_000
     named = build([sweep], tmp_path / "named", "eval.json", named={sweep: "all six"})
     assert "| all six | 6 | " in named  # the runs under the directory, as one config

@@ -5,12 +5,13 @@ backend and envs) pair up episode by episode. An episode crashes if it holds at 
 that copies its teacher crashes where the teacher does; one that beats it avoids some of the teacher's crashes.
 McNemar's exact test asks whether the two policies' crashing episodes differ by more than chance: under the null
 hypothesis each discordant episode (one policy crashes, the other does not) is a fair coin.
+``safedrive.frontier`` adds the pairs to ``frontier.md`` for each ``--reference`` on the runs' episodes.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from typing import Any
+from collections.abc import Mapping, Sequence
+from typing import Any, Protocol
 
 from scipy import stats
 
@@ -62,3 +63,44 @@ def shared_crashes(reference: Mapping[str, Any], run: Mapping[str, Any]) -> dict
         "neither": pairs.count((False, False)),
         "p_mcnemar": mcnemar_p(run_only, reference_only),
     }
+
+
+class Evaluated(Protocol):
+    path: Any
+    evaluations: dict[str, dict[str, Any]]
+
+
+def same_episodes(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Whether two evaluations hold the same episodes."""
+    return all(a.get(key) == b.get(key) for key in SAME_EPISODES)
+
+
+def shared_section(
+    groups: Mapping[str, Sequence[Evaluated]], eval_file: str, references: Sequence[Mapping[str, Any]]
+) -> list[str]:
+    """The markdown of :func:`shared_crashes` per run, for each reference evaluated on the runs' episodes
+    (nothing for a reference on other episodes)."""
+    lines: list[str] = []
+    for reference in references:
+        rows = [
+            (name, run, shared_crashes(reference, run.evaluations[eval_file]))
+            for name, group in groups.items()
+            for run in group
+            if same_episodes(reference, run.evaluations[eval_file])
+        ]
+        if not rows:
+            continue
+        lines += [
+            f"Crashing episodes against {reference['variant']} (reference) on the same {reference['episodes']} "
+            "episodes (McNemar's exact test on the episodes that crash in one only):",
+            "",
+            "| config | run | both | run only | reference only | McNemar p |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, run, row in rows:
+            lines.append(
+                f"| {name} | {run.path.name} | {row['both']} | {row['run_only']} | {row['reference_only']} "
+                f"| {row['p_mcnemar']:.3g} |"
+            )
+        lines.append("")
+    return lines
