@@ -1,6 +1,6 @@
 """Training wall time of the driver configs, measured side by side in one run on this machine.
 
-    python benchmarks/driver_cost.py                      # 1M frames of each config (about an hour on 2 cores)
+    python benchmarks/driver_cost.py                      # 1M frames of each config (about 1.5 hours on 2 cores)
     python benchmarks/driver_cost.py --frames 100000      # shorter: each projected to 1M frames
 
 Each config trains ``--frames`` frames on EnvPool (``+experiment=driver``, no logger, no evaluation) in this
@@ -28,6 +28,7 @@ CONFIGS = {
     "driver, model=attention": ["+experiment=driver", "model=attention"],
     "driver, variant=kickstart": ["+experiment=driver", "variant=kickstart"],
     "+experiment=driver_kickstart": ["+experiment=driver_kickstart"],
+    "+experiment=driver_scratch": ["+experiment=driver_scratch"],
 }
 BUDGET_MIN = 15.0
 

@@ -1,6 +1,6 @@
 """The experiment presets: what +experiment=driver changes against Table 1 is what the README's table says, and
-+experiment=driver_kickstart, driver_kickstart_early and driver_kickstart_dagger are the command lines that
-docs/safety/driver.md measured."""
++experiment=driver_kickstart, driver_kickstart_early, driver_kickstart_dagger and driver_scratch are the command
+lines that docs/safety/driver.md measured."""
 
 from __future__ import annotations
 
@@ -49,3 +49,20 @@ def test_the_kickstart_preset_is_the_measured_command_line():
     dagger = plain(compose_cfg("+experiment=driver_kickstart_dagger"))
     assert dagger == plain(compose_cfg(*measured, *held, *wide, "variant.agent.aggregate=300000"))
     assert dagger["variant"]["agent"]["aggregate"] == dagger["ppo"]["total_frames"]  # every state it visits
+
+
+def test_the_scratch_preset_is_the_measured_command_line_and_has_no_teacher():
+    measured = [
+        "+experiment=driver",
+        "model=attention",
+        "model.obs_norm=true",
+        "model.closing=true",
+        "ppo.gamma=0.95",
+        "ppo.total_frames=600000",
+        "ppo.lr_schedule=cosine",
+    ]
+    scratch = plain(compose_cfg("+experiment=driver_scratch"))
+    assert scratch == plain(compose_cfg(*measured))
+    variant = scratch["variant"]  # plain PPO throughout, and no transform (no shield) in front of the env
+    assert variant["agent"] == {"_target_": "safedrive.agents.ppo.PPOAgent"} and variant["transforms"] == {}
+    assert scratch["ppo"]["lr_final"] == 0.0
