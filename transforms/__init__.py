@@ -17,6 +17,7 @@ _MODULES = {
     "ActionShield": "transforms.shield",
     "EpisodeSum": "transforms.episode",
     "KeepReward": "transforms.episode",
+    "LaneChangeReward": "transforms.lane_change",
     "RewardBlend": "transforms.reward_blend",
     "SafetyCost": "transforms.cost",
     "SafetyTerminate": "transforms.safety_terminate",

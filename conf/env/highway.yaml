@@ -4,6 +4,10 @@ id: highway-v0
 # "lateral" = the ego is more than max_lateral_offset metres from its lane's centre line.
 deviation: road
 max_lateral_offset: 1.0
+# Charge config.lane_change_reward on each LANE_LEFT / LANE_RIGHT action, on the env's normalised reward scale
+# (-0.05 / 4 = -0.0125 here), as a training reward term; the env return that evaluations report stays highway-env's.
+# false: highway-env's own reward, which ignores the key (the paper's reproduction).
+charge_lane_changes: false
 # Passed to highway-env as its `config`; keys not listed keep highway-v0's defaults
 # (vehicles_count 50, simulation_frequency 15, policy_frequency 1, normalize_reward true).
 config:

@@ -44,6 +44,8 @@ class EnvConfig:
     id: str = MISSING
     deviation: str = MISSING
     max_lateral_offset: float = MISSING
+    # Charge Table 1's lane_change_reward on each lane-change action (highway-env's highway reward omits it).
+    charge_lane_changes: bool = False
     config: dict[str, Any] = field(default_factory=dict)  # highway-env's own config, checked by the backend
 
     def __post_init__(self) -> None:

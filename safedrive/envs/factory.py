@@ -20,7 +20,8 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import Compose, EnvBase, RewardSum, StepCounter, Transform, TransformedEnv
 
-from transforms import EpisodeSum, KeepReward
+from safedrive.envs.highway import lane_change_term
+from transforms import EpisodeSum, KeepReward, LaneChangeReward
 
 
 def make_env(
@@ -48,6 +49,7 @@ def make_env(
             KeepReward(out_key="env_reward"),
             EpisodeSum(["env_reward", "speed"]),
             EpisodeSum(["collision", "deviation"], dtype=torch.int64),
+            *_lane_change_charge(env_cfg),
             *(transform.clone() for transform in transforms),  # each env its own copy
             RewardSum(),
             StepCounter(),
@@ -56,6 +58,14 @@ def make_env(
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def _lane_change_charge(env_cfg: Mapping[str, Any]) -> list[Transform]:
+    """With ``env.charge_lane_changes``, Table 1's ``lane_change_reward`` on each lane-change action, on the env's
+    reward scale; after ``env_reward`` is kept, so the env return that evaluations report is highway-env's own."""
+    if not env_cfg.get("charge_lane_changes", False):
+        return []
+    return [LaneChangeReward(lane_change_term(env_cfg["config"]))]
 
 
 def _plain(value: Any) -> Any:

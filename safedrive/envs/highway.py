@@ -35,3 +35,32 @@ def feature_half_ranges(lanes_count: int) -> tuple[float, ...]:
     if lanes_count < 1:
         raise ValueError(f"lanes_count={lanes_count!r} is not allowed; lanes_count must be >= 1")
     return (1.0, 5 * MAX_SPEED, LANE_WIDTH * lanes_count, 2 * MAX_SPEED, 2 * MAX_SPEED, 1.0, 1.0)
+
+
+# highway_env HighwayEnv.default_config: the reward keys that a config may leave out
+REWARD_DEFAULTS = {
+    "collision_reward": -1.0,
+    "right_lane_reward": 0.1,
+    "high_speed_reward": 0.4,
+    "lane_change_reward": 0.0,
+    "normalize_reward": True,
+}
+
+
+def lane_change_term(config: dict) -> float:
+    """``lane_change_reward`` on the scale of highway-v0's reward: divided by the width of the range that
+    ``normalize_reward`` maps onto [0, 1] (``collision_reward`` to ``high_speed_reward + right_lane_reward``), as the
+    env would scale the term if its reward summed it.
+
+    >>> lane_change_term({"collision_reward": -3.0, "right_lane_reward": 0.2, "high_speed_reward": 0.8,
+    ...                   "lane_change_reward": -0.05})
+    -0.0125
+    >>> lane_change_term({"lane_change_reward": -0.05, "normalize_reward": False})
+    -0.05
+    """
+    values = {**REWARD_DEFAULTS, **{key: config[key] for key in REWARD_DEFAULTS if key in config}}
+    term = float(values["lane_change_reward"])
+    if not values["normalize_reward"]:
+        return term
+    width = values["high_speed_reward"] + values["right_lane_reward"] - values["collision_reward"]
+    return term / width
