@@ -1,6 +1,6 @@
 """The experiment presets: what +experiment=driver changes against Table 1 is what the README's table says, and
-+experiment=driver_kickstart, driver_kickstart_early, driver_kickstart_dagger and driver_scratch are the command
-lines that docs/safety/driver.md measured."""
++experiment=driver_kickstart, driver_kickstart_early, driver_kickstart_dagger, driver_scratch and
+driver_scratch_charged are the command lines that docs/safety/driver.md measured."""
 
 from __future__ import annotations
 
@@ -66,3 +66,14 @@ def test_the_scratch_preset_is_the_measured_command_line_and_has_no_teacher():
     variant = scratch["variant"]  # plain PPO throughout, and no transform (no shield) in front of the env
     assert variant["agent"] == {"_target_": "safedrive.agents.ppo.PPOAgent"} and variant["transforms"] == {}
     assert scratch["ppo"]["lr_final"] == 0.0
+
+
+def test_the_charged_preset_is_driver_scratch_with_the_measured_charge():
+    measured = ["+experiment=driver_scratch", "env.charge_lane_changes=true", "env.config.lane_change_reward=-0.2"]
+    charged = plain(compose_cfg("+experiment=driver_scratch_charged"))
+    assert charged == plain(compose_cfg(*measured))
+    assert changed("+experiment=driver_scratch_charged").keys() - changed("+experiment=driver_scratch").keys() == {
+        "env.charge_lane_changes",
+        "env.config.lane_change_reward",
+    }
+    assert charged["variant"]["transforms"] == {}  # no shield, no teacher: the charge is in the env
