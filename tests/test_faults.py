@@ -28,6 +28,7 @@ from safedrive.training import checkpoint
 from safedrive.training.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 
 NAMED = {
+    "env": {"charge_lane_changes": False},
     "variant": {"name": "baseline"},
     "model": {"name": "mlp", "closing": False},
     "ppo": {"lr_schedule": "constant"},
