@@ -70,7 +70,17 @@ def test_a_killed_run_resumes_to_the_rows_the_old_code_wrote(legacy):
     new = {"train/collisions_per_100km"}  # logged since; the old code wrote no such file
     assert sorted(tag for tag in written if not tag.startswith("perf/") and tag not in new) == sorted(expected)
     for tag, rows in expected.items():
-        assert [line.rstrip("\n") for _, line in whole_rows(written[tag])] == rows, tag
+        got = [line.rstrip("\n").split(",") for _, line in whole_rows(written[tag])]
+        want = [row.split(",") for row in rows]
+        assert [frames for frames, _ in got] == [frames for frames, _ in want], tag
+        values, old = [float(v) for _, v in got], [float(v) for _, v in want]
+        if tag.startswith("loss/"):
+            # The update's statistics are float reductions whose last digits depend on the CPU's vector kernels:
+            # on an AVX2 machine they differ from the fixture's by 1e-7 after the first resumed update, and one
+            # ratio on the clip boundary moves the clip fraction by 1/4096. Close, not equal.
+            assert values == pytest.approx(old, rel=1e-2, abs=1e-6), tag
+        else:  # what the env and the policy's actions made: exact, so a wrong restore still shows
+            assert values == old, tag
     assert load_checkpoint(run / "checkpoint.pt")["complete"]
 
 
