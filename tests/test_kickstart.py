@@ -46,6 +46,11 @@ def test_the_kl_weight_schedule_by_hand():
     assert KickstartAgent(Teacher(3), 1000, 2.0, 0).kl_weight(1000) == 0.0  # no decay frames: no term
     held = KickstartAgent(Teacher(3), 1000, 2.0, None)  # null decay frames: held at kl_coeff after the warm start
     assert [held.kl_weight(frames) for frames in (999, 1000, 10**9)] == [0.0, 2.0, 2.0]
+    # held at 2 for 3000 frames after the warm start (to 4000), then 2 -> 0 over the 4000 after that
+    hold = KickstartAgent(Teacher(3), 1000, 2.0, 4000, kl_hold_frames=3000)
+    weights = [hold.kl_weight(frames) for frames in (999, 1000, 3999, 4000, 5000, 7000, 8000, 10**9)]
+    assert weights == pytest.approx([0.0, 2.0, 2.0, 2.0, 1.5, 0.5, 0.0, 0.0])
+    assert KickstartAgent(Teacher(3), 1000, 2.0, None, kl_hold_frames=3000).kl_weight(10**9) == 2.0
 
 
 def test_balanced_class_weights_by_hand():
@@ -132,6 +137,7 @@ def test_the_gym_backends_workers_hand_over_from_the_teacher(tmp_path):
         ),
         ("variant.agent.kl_coeff=-0.5", "variant.agent.kl_coeff=-0.5 is not allowed"),
         ("variant.agent.kl_decay_frames=1.5", "variant.agent.kl_decay_frames=1.5 is not allowed"),
+        ("variant.agent.kl_hold_frames=-3", "variant.agent.kl_hold_frames=-3 is not allowed"),
         ("variant.agent.teacher.constant=brake", "variant.agent.teacher.constant='brake' is not allowed; "),
         ("variant.agent.teacher.ttc=-1", "variant.agent.teacher.ttc=-1 is not allowed"),
         ("variant.agent.balance=2", "variant.agent.balance=2 is not allowed; variant.agent.balance must be true or"),

@@ -9,7 +9,8 @@ agent:
   _target_: safedrive.agents.kickstart.KickstartAgent
   warmup_frames: 50000       # the teacher drives the collector for these frames
   kl_coeff: 1.0              # the teacher term's weight when PPO starts
-  kl_decay_frames: 100000    # ... falling linearly to 0 over these frames (null: held at kl_coeff)
+  kl_hold_frames: 0          # ... held there for these frames
+  kl_decay_frames: 100000    # ... then falling linearly to 0 over these frames (null: held at kl_coeff)
   balance: false             # weight the teacher's actions by the inverse of their share of each batch
   aggregate: null            # DAgger: the teacher term on states drawn from the last this many visited; null: the batch's
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield

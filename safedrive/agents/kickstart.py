@@ -9,8 +9,8 @@ policy that ``safedrive.evaluate --rule`` runs. The agent then trains in two pha
   targets of the teacher's own rewards (``ppo.critic_coeff``), for ``ppo.num_epochs`` passes in minibatches;
 - **PPO** (the frames after): the actor drives, and TorchRL's ``ClipPPOLoss`` gains the term
   ``w * KL(teacher || policy)``. The teacher is deterministic, so the KL is the cross-entropy
-  ``-log pi(a_teacher | s)`` on the states the policy visits. The weight ``w`` falls linearly from ``kl_coeff``
-  to 0 over ``kl_decay_frames``; at 0 the loss is plain PPO's.
+  ``-log pi(a_teacher | s)`` on the states the policy visits. The weight ``w`` stays at ``kl_coeff`` for
+  ``kl_hold_frames``, then falls linearly to 0 over ``kl_decay_frames``; at 0 the loss is plain PPO's.
 
 With ``aggregate`` (DAgger, Ross et al. 2011), every batch's states join a dataset of the last ``aggregate``
 states visited, each with the teacher's action (:class:`~safedrive.agents.aggregate.Aggregate`), and the teacher
@@ -75,6 +75,8 @@ class KickstartAgent(PPOAgent):
             rare action (the teacher's lane changes) counts as much as a common one (its braking).
         aggregate: DAgger: the teacher term on states drawn from the last ``aggregate`` states visited (with
             their teacher actions), >= 1; ``None``: on each minibatch's own states.
+        kl_hold_frames: frames after the warm start for which the weight stays at ``kl_coeff`` before its decay
+            starts: a close copy first, then PPO free of the teacher.
     """
 
     def __init__(
@@ -85,6 +87,7 @@ class KickstartAgent(PPOAgent):
         kl_decay_frames: int | None,
         balance: bool = False,
         aggregate: int | None = None,
+        kl_hold_frames: int = 0,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
@@ -93,9 +96,10 @@ class KickstartAgent(PPOAgent):
         self.aggregate_size, self.aggregate = aggregate, None
         check("warmup_frames", warmup_frames, NON_NEGATIVE_INT)
         check("kl_decay_frames", kl_decay_frames, Optional(NON_NEGATIVE_INT))
+        check("kl_hold_frames", kl_hold_frames, NON_NEGATIVE_INT)
         check("kl_coeff", kl_coeff, NON_NEGATIVE)
         self.teacher, self.warmup_frames = teacher, warmup_frames
-        self.kl_coeff, self.kl_decay_frames = float(kl_coeff), kl_decay_frames
+        self.kl_coeff, self.kl_decay_frames, self.kl_hold_frames = float(kl_coeff), kl_decay_frames, kl_hold_frames
         self.frames = 0  # collected and trained on so far
         self.class_weights: torch.Tensor | None = None
 
@@ -118,12 +122,14 @@ class KickstartAgent(PPOAgent):
 
     def kl_weight(self, frames: int) -> float:
         """The teacher term's weight for a batch collected after ``frames`` frames: 0 in the warm start (its
-        losses are others), then ``kl_coeff`` falling linearly to 0 over ``kl_decay_frames`` (held if ``None``)."""
+        losses are others), then ``kl_coeff`` for ``kl_hold_frames``, falling linearly to 0 over ``kl_decay_frames``
+        (held if ``None``)."""
         if frames < self.warmup_frames or self.kl_decay_frames == 0:
             return 0.0
-        if self.kl_decay_frames is None:
+        decayed = frames - self.warmup_frames - self.kl_hold_frames
+        if self.kl_decay_frames is None or decayed < 0:
             return self.kl_coeff
-        return self.kl_coeff * max(0.0, 1.0 - (frames - self.warmup_frames) / self.kl_decay_frames)
+        return self.kl_coeff * max(0.0, 1.0 - decayed / self.kl_decay_frames)
 
     def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:
         """The cross-entropy of the policy toward the teacher's actions on ``batch``, or, with ``aggregate``, on

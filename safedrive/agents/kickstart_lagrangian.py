@@ -32,6 +32,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         multiplier: as :class:`~safedrive.agents.lagrangian.LagrangianAgent`.
         balance: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         aggregate: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        kl_hold_frames: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
     def __init__(
@@ -46,6 +47,9 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         multiplier: Mapping[str, Any],
         balance: bool = False,
         aggregate: int | None = None,
+        kl_hold_frames: int = 0,
     ) -> None:
-        KickstartAgent.__init__(self, teacher, warmup_frames, kl_coeff, kl_decay_frames, balance, aggregate)
+        KickstartAgent.__init__(
+            self, teacher, warmup_frames, kl_coeff, kl_decay_frames, balance, aggregate, kl_hold_frames
+        )
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

@@ -3,9 +3,9 @@
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
 before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``, a kickstart
-agent's ``aggregate`` and ``env.charge_lane_changes`` trained without them. :func:`upgrade` maps those
-``_target_`` paths to today's and fills in the missing keys as those runs had them, so that old runs still
-evaluate, resume and report; every reader of a saved config goes through it.
+agent's ``aggregate`` and ``kl_hold_frames`` and ``env.charge_lane_changes`` trained without them.
+:func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
+so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
 
 >>> upgrade({"variant": {"agent": {"_target_": "safedrive.lagrangian.LagrangianAgent", "cost_limit": 0.1}}})
 {'variant': {'agent': {'_target_': 'safedrive.agents.lagrangian.LagrangianAgent', 'cost_limit': 0.1}}}
@@ -16,7 +16,7 @@ evaluate, resume and report; every reader of a saved config goes through it.
 >>> upgrade({"model": {"name": "attention", "heads": 2}})["model"]
 {'closing': False, 'name': 'attention', 'heads': 2}
 >>> upgrade({"variant": {"agent": {"_target_": "safedrive.agents.kickstart.KickstartAgent"}}})["variant"]["agent"]
-{'aggregate': None, '_target_': 'safedrive.agents.kickstart.KickstartAgent'}
+{'aggregate': None, 'kl_hold_frames': 0, '_target_': 'safedrive.agents.kickstart.KickstartAgent'}
 >>> upgrade({"env": {"id": "highway-v0"}})["env"]
 {'charge_lane_changes': False, 'id': 'highway-v0'}
 >>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
@@ -45,9 +45,10 @@ OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 
 # Keys added later with a default that is how every run before them trained: the attention's closing-rate
-# feature (off), the kickstart agents' aggregated dataset (none) and the lane-change charge (off).
+# feature (off), the kickstart agents' aggregated dataset (none) and teacher-term hold (none), and the lane-change
+# charge (off).
 OLD_MODEL_CLOSING = {"closing": False}
-OLD_KICKSTART = {"aggregate": None}
+OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0}
 OLD_ENV = {"charge_lane_changes": False}
 KICKSTART_AGENTS = ("safedrive.agents.kickstart.", "safedrive.agents.kickstart_lagrangian.")
 
@@ -56,7 +57,8 @@ def upgrade(config: Any) -> Any:
     """A plain saved config (nested dicts and lists) with every moved ``_target_`` path replaced by today's, a
     model node that predates ``model.name`` completed with the MLP's keys, a ppo node that predates
     ``ppo.lr_schedule`` with a constant rate, and the keys added since with how runs before them trained
-    (``model.closing`` false, a kickstart agent's ``aggregate`` null, ``env.charge_lane_changes`` false)."""
+    (``model.closing`` false, a kickstart agent's ``aggregate`` null and ``kl_hold_frames`` 0,
+    ``env.charge_lane_changes`` false)."""
     config = _targets(config)
     if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping) and "name" not in config["model"]:
         config = {**config, "model": {**config["model"], **OLD_MODEL}}
@@ -70,7 +72,8 @@ def upgrade(config: Any) -> Any:
 
 
 def _old_agent(config: Any) -> Any:
-    """A kickstart agent node saved before ``aggregate`` existed, completed with ``aggregate: null``."""
+    """A kickstart agent node saved before ``aggregate`` and ``kl_hold_frames`` existed, completed with
+    ``aggregate: null`` and ``kl_hold_frames: 0``."""
     variant = config.get("variant") if isinstance(config, Mapping) else None
     agent = variant.get("agent") if isinstance(variant, Mapping) else None
     if isinstance(agent, Mapping) and str(agent.get("_target_", "")).startswith(KICKSTART_AGENTS):
