@@ -45,8 +45,8 @@ OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 
 # Keys added later with a default that is how every run before them trained: the attention's closing-rate
-# feature (off), the kickstart agents' aggregated dataset (none) and teacher-term hold (none), and the lane-change
-# charge (off).
+# feature (off), the kickstart agents' aggregated dataset (none) and teacher-term hold (0 frames), and the
+# lane-change charge (off).
 OLD_MODEL_CLOSING = {"closing": False}
 OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0}
 OLD_ENV = {"charge_lane_changes": False}
