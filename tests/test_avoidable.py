@@ -4,16 +4,14 @@ action avoids, a faithful replay from a copied state, the counts by hand, and th
 from __future__ import annotations
 
 import copy
-import subprocess
-import sys
 
 import gymnasium
 import highway_env  # noqa: F401  (registers the scenarios)
-import numpy as np
 import pytest
 from highway_env.vehicle.kinematics import Vehicle
 
 from safedrive.analysis.avoidable import Crash, crash_search, replays, search, summary
+from safedrive.avoidable import main
 from safedrive.envs.highway import META_ACTIONS
 
 IDLE, SLOWER, LEFT = META_ACTIONS["idle"], META_ACTIONS["slower"], META_ACTIONS["left"]
@@ -112,9 +110,9 @@ def test_the_counts_by_hand():
         (["--constant", "slower"], "error: --constant and --shield describe a reference policy: give --rule"),
     ],
 )
-def test_bad_arguments_are_one_line(tmp_path, args, message):
-    result = subprocess.run(
-        [sys.executable, "-m", "safedrive.avoidable", str(tmp_path), *args], capture_output=True, text=True
-    )
-    assert result.returncode == 2 and result.stderr.strip().startswith(message), result.stderr
-    assert len(result.stderr.strip().splitlines()) == 1 and not np.any(list(tmp_path.iterdir()))
+def test_bad_arguments_are_one_line(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path), *args])
+    err = capsys.readouterr().err.strip()
+    assert exit_info.value.code == 2 and err.startswith(message), err
+    assert len(err.splitlines()) == 1 and not list(tmp_path.iterdir())

@@ -165,10 +165,11 @@ def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_p
     with pytest.raises(ConfigError, match=r"its config.yaml: env is missing"):
         check_command_line([f"resume={tmp_path}"])
     OmegaConf.save(compose_cfg(), tmp_path / "config.yaml", resolve=True)
-    allowed = r"\(allowed with resume: progress, device, torch_threads, ppo.compile, final_eval, tune\)"
+    allowed = r"\(allowed with resume: progress, device, torch_threads, ppo.compile, final_eval, tune, and Hydra's"
     with pytest.raises(ConfigError, match=rf"drop ppo.lr=1 {allowed}"):
         check_command_line([f"resume={tmp_path}", "ppo.lr=1"])
     assert check_command_line([f"resume={tmp_path}", "progress=false"]) == 1
+    assert check_command_line([f"resume={tmp_path}", f"hydra.run.dir={tmp_path / 'record'}"]) == 1  # Hydra's own
 
 
 @pytest.mark.slow

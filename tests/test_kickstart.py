@@ -20,7 +20,8 @@ from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
 from safedrive.training.checkpoint import load_checkpoint
 
-# 256 frames in batches of 64: two warm-start batches, then PPO with the weight 1.0, 0.5 (decay over 128 frames)
+# 256 frames in batches of 64: two warm-start batches, then PPO with the weight 1.0, then 0.6 on the states where the
+# teacher or the policy changes lanes (halfway from 1 to the floor 0.2) and 0.5 on the others (halfway to 0)
 KICKSTART = [
     *TINY_ENVPOOL,
     "variant=kickstart",
@@ -28,6 +29,8 @@ KICKSTART = [
     "variant.agent.warmup_frames=128",
     "variant.agent.kl_decay_frames=128",
     "variant.agent.kl_coeff=1.0",
+    "variant.agent.kl_floor=0.2",
+    "variant.agent.kl_floor_scope=lane_changes",
     "logger=csv",
 ]
 
@@ -51,6 +54,42 @@ def test_the_kl_weight_schedule_by_hand():
     weights = [hold.kl_weight(frames) for frames in (999, 1000, 3999, 4000, 5000, 7000, 8000, 10**9)]
     assert weights == pytest.approx([0.0, 2.0, 2.0, 2.0, 1.5, 0.5, 0.0, 0.0])
     assert KickstartAgent(Teacher(3), 1000, 2.0, None, kl_hold_frames=3000).kl_weight(10**9) == 2.0
+    # 2 -> the floor 0.4 over 4000 frames: 0.4 + 1.6 x the share left; outside a lane-change scope, 2 -> 0
+    floor = KickstartAgent(Teacher(3), 1000, 2.0, 4000, kl_floor=0.4)
+    assert [floor.kl_weight(frames) for frames in (999, 1000, 3000, 5000, 10**9)] == pytest.approx(
+        [0.0, 2.0, 1.2, 0.4, 0.4]
+    )
+    assert floor.kl_weight(3000, floored=False) == pytest.approx(1.2)  # a floor on all states: the same
+    lanes = KickstartAgent(Teacher(3), 1000, 2.0, 4000, kl_floor=0.4, kl_floor_scope="lane_changes")
+    assert [lanes.kl_weight(frames) for frames in (3000, 10**9)] == pytest.approx([1.2, 0.4])
+    assert [lanes.kl_weight(frames, floored=False) for frames in (999, 1000, 3000, 10**9)] == pytest.approx(
+        [0.0, 2.0, 1.0, 0.0]
+    )
+
+
+class FixedLogits(torch.nn.Module):
+    """An actor stand-in whose logits are its observations."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.module = [TensorDictModule(lambda obs: obs, in_keys=["observation"], out_keys=["logits"])]
+
+
+def test_the_floor_scope_weights_the_lane_changes_by_hand():
+    """Four states: SLOWER taught and proposed (outside), LANE_LEFT taught (inside), LANE_RIGHT proposed against
+    a taught SLOWER (inside), IDLE taught and proposed (outside); the outside states count 0.25."""
+    agent = KickstartAgent(Teacher(3), 0, 1.0, 100, kl_floor=0.5, kl_floor_scope="lane_changes")
+    agent.actor = FixedLogits()
+    logits = torch.tensor(
+        [[0.0, 0, 0, 0, 2], [1.0, 0, 0, 0, 1], [0.0, 0, 3, 0, 1], [0.0, 1, 0, 0, 0]]
+    )  # LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER
+    taught = torch.tensor([4, 0, 4, 1])
+    batch = TensorDict({"observation": logits, "teacher_action": taught}, batch_size=[4])
+    each = [torch.logsumexp(row, 0) - row[action] for row, action in zip(logits, taught, strict=True)]
+    expected = (0.25 * each[0] + each[1] + each[2] + 0.25 * each[3]) / 4
+    torch.testing.assert_close(agent.teacher_loss(batch, 0.25), expected)
+    torch.testing.assert_close(agent.teacher_loss(batch, 1.0), sum(each) / 4)  # every state counts 1
+    torch.testing.assert_close(agent.teacher_loss(batch), sum(each) / 4)
 
 
 def test_balanced_class_weights_by_hand():
@@ -64,7 +103,8 @@ def test_balanced_class_weights_by_hand():
 
 def test_a_tiny_run_logs_the_schedule_and_the_teacher_term(kickstart_run):
     assert run_scalars(kickstart_run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
-    assert run_scalars(kickstart_run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
+    assert run_scalars(kickstart_run, "kickstart/kl_weight") == pytest.approx({64: 0.0, 128: 0.0, 192: 1.0, 256: 0.6})
+    assert run_scalars(kickstart_run, "kickstart/kl_weight_outside") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
     share = run_scalars(kickstart_run, "kickstart/teacher_share")
     assert share[64] == share[128] == 1.0  # the teacher drove the warm start
     assert set(run_scalars(kickstart_run, "loss/teacher")) == {64, 128, 192, 256}
@@ -112,7 +152,7 @@ def test_resume_restores_the_schedule(kickstart_run, tmp_path):
     state["kickstart"]["frames"] = 128
     torch.save(state, run / "checkpoint.pt")
     safedrive.training.trainer.train(OmegaConf.load(run / "config.yaml"), run)
-    assert run_scalars(run, "kickstart/kl_weight") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
+    assert run_scalars(run, "kickstart/kl_weight") == pytest.approx({64: 0.0, 128: 0.0, 192: 1.0, 256: 0.6})
     assert run_scalars(run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
 
 
@@ -138,6 +178,11 @@ def test_the_gym_backends_workers_hand_over_from_the_teacher(tmp_path):
         ("variant.agent.kl_coeff=-0.5", "variant.agent.kl_coeff=-0.5 is not allowed"),
         ("variant.agent.kl_decay_frames=1.5", "variant.agent.kl_decay_frames=1.5 is not allowed"),
         ("variant.agent.kl_hold_frames=-3", "variant.agent.kl_hold_frames=-3 is not allowed"),
+        (
+            "variant.agent.kl_floor=2",
+            "variant.agent.kl_floor=2 is not allowed; variant.agent.kl_floor must be in [0, kl",
+        ),
+        ("variant.agent.kl_floor_scope=lanes", "variant.agent.kl_floor_scope='lanes' is not allowed; variant.agent"),
         ("variant.agent.teacher.constant=brake", "variant.agent.teacher.constant='brake' is not allowed; "),
         ("variant.agent.teacher.ttc=-1", "variant.agent.teacher.ttc=-1 is not allowed"),
         ("variant.agent.balance=2", "variant.agent.balance=2 is not allowed; variant.agent.balance must be true or"),

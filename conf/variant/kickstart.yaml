@@ -10,7 +10,9 @@ agent:
   warmup_frames: 50000       # the teacher drives the collector for these frames
   kl_coeff: 1.0              # the teacher term's weight when PPO starts
   kl_hold_frames: 0          # ... held there for these frames
-  kl_decay_frames: 100000    # ... then falling linearly to 0 over these frames (null: held at kl_coeff)
+  kl_decay_frames: 100000    # ... then falling linearly to kl_floor over these frames (null: held at kl_coeff)
+  kl_floor: 0.0              # the weight the decay ends at, in [0, kl_coeff]
+  kl_floor_scope: all        # where the floor holds: all, or lane_changes (the teacher's or the policy's; 0 elsewhere)
   balance: false             # weight the teacher's actions by the inverse of their share of each batch
   aggregate: null            # DAgger: the teacher term on states drawn from the last this many visited; null: the batch's
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield

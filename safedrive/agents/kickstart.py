@@ -10,7 +10,11 @@ policy that ``safedrive.evaluate --rule`` runs. The agent then trains in two pha
 - **PPO** (the frames after): the actor drives, and TorchRL's ``ClipPPOLoss`` gains the term
   ``w * KL(teacher || policy)``. The teacher is deterministic, so the KL is the cross-entropy
   ``-log pi(a_teacher | s)`` on the states the policy visits. The weight ``w`` stays at ``kl_coeff`` for
-  ``kl_hold_frames``, then falls linearly to 0 over ``kl_decay_frames``; at 0 the loss is plain PPO's.
+  ``kl_hold_frames``, then falls linearly to ``kl_floor`` (0 by default) over ``kl_decay_frames``; at 0 the loss
+  is plain PPO's. ``kl_floor_scope`` says where the floor holds: on every state (``all``), or only on the states
+  where the teacher or the policy (its most likely action) changes lanes (``lane_changes``), so that the teacher
+  keeps the lane changes and their clearances while PPO alone chooses the speed; elsewhere the weight then
+  falls to 0.
 
 With ``aggregate`` (DAgger, Ross et al. 2011), every batch's states join a dataset of the last ``aggregate``
 states visited, each with the teacher's action (:class:`~safedrive.agents.aggregate.Aggregate`), and the teacher
@@ -37,8 +41,11 @@ from safedrive.agents.aggregate import Aggregate
 from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches
+from safedrive.policies.rule import LANE_LEFT, LANE_RIGHT
 from safedrive.policies.teacher import Teacher
-from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE_INT, Check, Optional, check
+from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE_INT, Check, OneOf, Optional, check
+
+FLOOR_SCOPES = ("all", "lane_changes")
 
 
 class TeacherGate(TensorDictModuleBase):
@@ -77,6 +84,10 @@ class KickstartAgent(PPOAgent):
             their teacher actions), >= 1; ``None``: on each minibatch's own states.
         kl_hold_frames: frames after the warm start for which the weight stays at ``kl_coeff`` before its decay
             starts: a close copy first, then PPO free of the teacher.
+        kl_floor: the weight the decay ends at, in [0, ``kl_coeff``]: 0 frees PPO of the teacher.
+        kl_floor_scope: where the floor holds: ``all`` states, or ``lane_changes``, the states where the teacher's
+            action or the policy's most likely action is LANE_LEFT or LANE_RIGHT (the weight falls to 0 on the
+            others).
     """
 
     def __init__(
@@ -88,6 +99,8 @@ class KickstartAgent(PPOAgent):
         balance: bool = False,
         aggregate: int | None = None,
         kl_hold_frames: int = 0,
+        kl_floor: float = 0.0,
+        kl_floor_scope: str = "all",
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
@@ -98,6 +111,10 @@ class KickstartAgent(PPOAgent):
         check("kl_decay_frames", kl_decay_frames, Optional(NON_NEGATIVE_INT))
         check("kl_hold_frames", kl_hold_frames, NON_NEGATIVE_INT)
         check("kl_coeff", kl_coeff, NON_NEGATIVE)
+        floor = Check(lambda value: NON_NEGATIVE.allows(value) and value <= kl_coeff, f"in [0, kl_coeff={kl_coeff}]")
+        check("kl_floor", kl_floor, floor)
+        check("kl_floor_scope", kl_floor_scope, OneOf(FLOOR_SCOPES))
+        self.kl_floor, self.kl_floor_scope = float(kl_floor), kl_floor_scope
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames, self.kl_hold_frames = float(kl_coeff), kl_decay_frames, kl_hold_frames
         self.frames = 0  # collected and trained on so far
@@ -120,24 +137,34 @@ class KickstartAgent(PPOAgent):
         """Whether the next batch belongs to the warm start."""
         return self.frames < self.warmup_frames
 
-    def kl_weight(self, frames: int) -> float:
+    def kl_weight(self, frames: int, floored: bool = True) -> float:
         """The teacher term's weight for a batch collected after ``frames`` frames: 0 in the warm start (its
-        losses are others), then ``kl_coeff`` for ``kl_hold_frames``, falling linearly to 0 over ``kl_decay_frames``
-        (held if ``None``)."""
+        losses are others) and with 0 decay frames, then ``kl_coeff`` for ``kl_hold_frames``, falling linearly
+        over ``kl_decay_frames`` (held if ``None``) to ``kl_floor``, or to 0 outside the floor's scope
+        (``floored`` false)."""
         if frames < self.warmup_frames or self.kl_decay_frames == 0:
             return 0.0
         decayed = frames - self.warmup_frames - self.kl_hold_frames
         if self.kl_decay_frames is None or decayed < 0:
             return self.kl_coeff
-        return self.kl_coeff * max(0.0, 1.0 - decayed / self.kl_decay_frames)
+        end = self.kl_floor if floored or self.kl_floor_scope == "all" else 0.0
+        return end + (self.kl_coeff - end) * max(0.0, 1.0 - decayed / self.kl_decay_frames)
 
-    def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:
+    def teacher_loss(self, batch: TensorDictBase, outside: float | None = None) -> torch.Tensor:
         """The cross-entropy of the policy toward the teacher's actions on ``batch``, or, with ``aggregate``, on
-        as many states drawn from the aggregated dataset."""
+        as many states drawn from the aggregated dataset. With ``outside``, the states outside the floor's scope
+        count that much (those inside count 1), so that the term times the floored weight gives each state its
+        own weight."""
         if self.aggregate is not None:
             batch = self.aggregate.sample(batch.shape[0])
         logits = policy_logits(self.actor, batch)
-        return nn.functional.cross_entropy(logits, batch["teacher_action"], weight=self.class_weights)
+        target = batch["teacher_action"]
+        if outside is None:
+            return nn.functional.cross_entropy(logits, target, weight=self.class_weights)
+        each = nn.functional.cross_entropy(logits, target, weight=self.class_weights, reduction="none")
+        total = self.class_weights[target].sum() if self.class_weights is not None else target.new_tensor(len(target))
+        changes = lane_change(target) | lane_change(logits.detach().argmax(-1))
+        return (each * torch.where(changes, 1.0, outside)).sum() / total
 
     def set_class_weights(self, teacher_action: torch.Tensor, n_actions: int) -> None:
         """With ``balance``: per action, the batch's size over (the actions it holds x that action's count); each
@@ -159,6 +186,8 @@ class KickstartAgent(PPOAgent):
             agreement = (logits.argmax(-1) == teacher_action).float().mean()
             driven = (data["action"].reshape(-1) == teacher_action).float().mean()
         weight, warm = self.kl_weight(self.frames), self.warm
+        outside = self.kl_weight(self.frames, floored=False)
+        share = None if outside == weight else outside / weight  # the outside states' weight, relative
         if self.aggregate is not None:
             self.aggregate.add(data["observation"], data["teacher_action"])
         labels = data["teacher_action"] if self.aggregate is None else self.aggregate.labels()
@@ -166,15 +195,16 @@ class KickstartAgent(PPOAgent):
         if warm:
             metrics = self.warm_update(data)
         else:
-            extra = None if weight == 0 else lambda batch: {"loss_teacher": weight * self.teacher_loss(batch)}
+            extra = None if weight == 0 else lambda batch: {"loss_teacher": weight * self.teacher_loss(batch, share)}
             metrics = self.ppo_step(data, extra)
             if extra is not None:
-                metrics["loss/teacher"] /= weight  # logged unweighted
+                metrics["loss/teacher"] /= weight  # logged without the (floored) weight
         self.update_norms(data)
         self.frames += data.numel()
         self.gate.warm.fill_(self.warm)
         return metrics | {
             "kickstart/kl_weight": weight,
+            "kickstart/kl_weight_outside": outside,
             "kickstart/agreement": float(agreement),
             "kickstart/teacher_share": float(driven),
             "kickstart/warm": float(warm),
@@ -217,3 +247,8 @@ class KickstartAgent(PPOAgent):
         if self.aggregate is not None:
             self.aggregate.load_state_dict(state["kickstart"]["aggregate"])
         self.gate.warm.fill_(self.warm)
+
+
+def lane_change(action: torch.Tensor) -> torch.Tensor:
+    """Where ``action`` is LANE_LEFT or LANE_RIGHT."""
+    return (action == LANE_LEFT) | (action == LANE_RIGHT)

@@ -33,6 +33,8 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         balance: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         aggregate: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         kl_hold_frames: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        kl_floor: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        kl_floor_scope: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
     def __init__(
@@ -48,8 +50,19 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         balance: bool = False,
         aggregate: int | None = None,
         kl_hold_frames: int = 0,
+        kl_floor: float = 0.0,
+        kl_floor_scope: str = "all",
     ) -> None:
         KickstartAgent.__init__(
-            self, teacher, warmup_frames, kl_coeff, kl_decay_frames, balance, aggregate, kl_hold_frames
+            self,
+            teacher,
+            warmup_frames,
+            kl_coeff,
+            kl_decay_frames,
+            balance,
+            aggregate,
+            kl_hold_frames,
+            kl_floor,
+            kl_floor_scope,
         )
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

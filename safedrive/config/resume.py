@@ -52,6 +52,10 @@ def config_difference(saved: Mapping[str, Any], current: Mapping[str, Any], pref
 
 
 def _may_change(key: str) -> bool:
+    """A key of :data:`RESUME_OVERRIDES`, or one of Hydra's own (``hydra.run.dir``, ``hydra/launcher``), which
+    are not in the run's config."""
+    if key.startswith(("hydra.", "hydra/")):
+        return True
     return any(key == allowed or key.startswith(f"{allowed}.") for allowed in RESUME_OVERRIDES)
 
 
@@ -72,7 +76,7 @@ def check_resume(run_dir: Path, overrides: Sequence[str], cfg: DictConfig) -> No
     if changed:
         raise ConfigError(
             f"resume={str(run_dir)!r} continues that run's saved config; drop {' '.join(changed)} "
-            f"(allowed with resume: {', '.join(RESUME_OVERRIDES)})"
+            f"(allowed with resume: {', '.join(RESUME_OVERRIDES)}, and Hydra's own hydra.*)"
         )
     try:
         check_config(typed(with_current(load_saved(run_dir), cfg)))

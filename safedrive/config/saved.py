@@ -3,7 +3,7 @@
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
 before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``, a kickstart
-agent's ``aggregate`` and ``kl_hold_frames`` and ``env.charge_lane_changes`` trained without them.
+agent's ``aggregate``, ``kl_hold_frames`` and ``kl_floor`` and ``env.charge_lane_changes`` trained without them.
 :func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
 so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
 
@@ -15,8 +15,9 @@ so that old runs still evaluate, resume and report; every reader of a saved conf
 {'lr': 0.001, 'lr_schedule': 'constant', 'lr_final': 0.0}
 >>> upgrade({"model": {"name": "attention", "heads": 2}})["model"]
 {'closing': False, 'name': 'attention', 'heads': 2}
->>> upgrade({"variant": {"agent": {"_target_": "safedrive.agents.kickstart.KickstartAgent"}}})["variant"]["agent"]
-{'aggregate': None, 'kl_hold_frames': 0, '_target_': 'safedrive.agents.kickstart.KickstartAgent'}
+>>> kickstart = {"_target_": "safedrive.agents.kickstart.KickstartAgent"}
+>>> upgrade({"variant": {"agent": kickstart}})["variant"]["agent"]  # doctest: +ELLIPSIS
+{'aggregate': None, 'kl_hold_frames': 0, 'kl_floor': 0.0, 'kl_floor_scope': 'all', '_target_': ...}
 >>> upgrade({"env": {"id": "highway-v0"}})["env"]
 {'charge_lane_changes': False, 'id': 'highway-v0'}
 >>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
@@ -45,10 +46,10 @@ OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 
 # Keys added later with a default that is how every run before them trained: the attention's closing-rate
-# feature (off), the kickstart agents' aggregated dataset (none) and teacher-term hold (0 frames), and the
-# lane-change charge (off).
+# feature (off), the kickstart agents' aggregated dataset (none), teacher-term hold (0 frames) and floor (0, on all
+# states), and the lane-change charge (off).
 OLD_MODEL_CLOSING = {"closing": False}
-OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0}
+OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0, "kl_floor": 0.0, "kl_floor_scope": "all"}
 OLD_ENV = {"charge_lane_changes": False}
 KICKSTART_AGENTS = ("safedrive.agents.kickstart.", "safedrive.agents.kickstart_lagrangian.")
 
@@ -57,7 +58,7 @@ def upgrade(config: Any) -> Any:
     """A plain saved config (nested dicts and lists) with every moved ``_target_`` path replaced by today's, a
     model node that predates ``model.name`` completed with the MLP's keys, a ppo node that predates
     ``ppo.lr_schedule`` with a constant rate, and the keys added since with how runs before them trained
-    (``model.closing`` false, a kickstart agent's ``aggregate`` null and ``kl_hold_frames`` 0,
+    (``model.closing`` false, a kickstart agent's ``aggregate`` null, ``kl_hold_frames`` 0 and ``kl_floor`` 0,
     ``env.charge_lane_changes`` false)."""
     config = _targets(config)
     if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping) and "name" not in config["model"]:
@@ -72,8 +73,8 @@ def upgrade(config: Any) -> Any:
 
 
 def _old_agent(config: Any) -> Any:
-    """A kickstart agent node saved before ``aggregate`` and ``kl_hold_frames`` existed, completed with
-    ``aggregate: null`` and ``kl_hold_frames: 0``."""
+    """A kickstart agent node saved before ``aggregate``, ``kl_hold_frames`` or ``kl_floor`` existed, completed
+    as it trained (:data:`OLD_KICKSTART`)."""
     variant = config.get("variant") if isinstance(config, Mapping) else None
     agent = variant.get("agent") if isinstance(variant, Mapping) else None
     if isinstance(agent, Mapping) and str(agent.get("_target_", "")).startswith(KICKSTART_AGENTS):
