@@ -4,7 +4,8 @@ A run resumes in two ways: ``resume=<run dir>`` continues that run with its save
 directory (a relaunched sweep's job) that already holds a checkpoint of the same config continues by
 itself. The envs' simulator state is not restored (EnvPool's C++ state cannot be saved; highway-env's
 would need pickled objects): a resumed run starts new episodes, with the collector seeded by
-``seed + frames``, so it is deterministic but not the same run as one never killed.
+``(seed + frames) * envs`` (``training.trainer.collector_seed``), so it is deterministic but not the same run as
+one never killed.
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these
 ENCODERS = ("mlp", "attention")  # model.name: safedrive.agents.models.network
 WIDTH = Number(1, 65_536, integer=True)
 DIRECTIONS = ("maximize", "minimize")
-SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; a resumed run reseeds with seed + frames (+ env index)
+SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; training seeds its envs with (seed + frames) * envs + env index
 
 
 @dataclass
@@ -254,8 +254,9 @@ class Config:
         require(isinstance(backend, backends), "backend.name", backend, f"one of {list(registry())}")
         backend.check_env(self.env.id, self.env.config)
         key, envs = backend.batch
-        top = SEED_LIMIT - self.ppo.planned_frames - envs
-        require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] (seed + frames + env index fits in int32)")
+        top = (SEED_LIMIT + 1) // envs - 1 - self.ppo.planned_frames
+        fits = "(seed + frames) * envs + env index fits in int32"  # the collector's seeds (training.trainer)
+        require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] ({fits})")
         require(
             self.ppo.frames_per_batch % envs == 0,
             "ppo.frames_per_batch",

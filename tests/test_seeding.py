@@ -1,0 +1,48 @@
+"""Training seeds: runs of different seeds drive different traffic; a run of one seed drives the same twice."""
+
+from __future__ import annotations
+
+from functools import partial
+
+import torch
+from omegaconf import OmegaConf
+
+from safedrive.config.cli import composed
+from safedrive.config.schema import check_config
+from safedrive.config.variants import build_agent, build_transforms
+from safedrive.envs.factory import make_env
+from safedrive.training.trainer import collector_seed, env_shapes, make_collector
+
+ENVS = 8
+
+
+def first_observations(seed: int) -> torch.Tensor:
+    """Each env's first observation in the first batch of a run's collector (EnvPool, 8 envs)."""
+    small = [f"backend.num_envs={ENVS}", "ppo.frames_per_batch=64", "ppo.minibatch_size=32"]
+    run = check_config(composed([f"seed={seed}", *small]))
+    config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
+    env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
+    agent = build_agent(config["variant"])
+    agent.build(*env_shapes(env_fn), run.ppo, run.model, torch.device("cpu"))
+    collector = make_collector(env_fn, agent.actor, run, torch.device("cpu"), 0)
+    data = next(iter(collector))
+    collector.shutdown()
+    return data["observation"][:, 0]
+
+
+def shared_rows(a: torch.Tensor, b: torch.Tensor) -> int:
+    return sum(bool((row == b).all(-1).any()) for row in a)
+
+
+def test_consecutive_seeds_share_no_env():
+    """EnvPool seeds env i with its seed + i: seeded with 1 and 2, two runs would share 7 of their 8 envs."""
+    one, two = first_observations(1), first_observations(2)
+    assert shared_rows(one, one) == ENVS and len({tuple(row.tolist()) for row in one}) == ENVS
+    assert shared_rows(one, two) == 0
+    torch.testing.assert_close(first_observations(2), two, rtol=0, atol=0)
+
+
+def test_each_seed_owns_a_block_of_env_seeds():
+    blocks = [set(range(collector_seed(seed, 0, ENVS), collector_seed(seed, 0, ENVS) + ENVS)) for seed in range(5)]
+    assert all(not blocks[i] & blocks[j] for i in range(5) for j in range(i + 1, 5))
+    assert collector_seed(3, 2048, 64) == 2051 * 64  # a resumed run, 2048 frames in
