@@ -12,6 +12,9 @@ defaults:
   - _self_
 
 seed: 42
+# Seed the training envs by blocks: the collector gets (seed + frames) * envs, so that runs of different seeds
+# share no env. false: seed + frames, as runs saved before this key trained (seeds 1 and 2 shared 63 of 64 envs).
+seed_blocks: true
 # "auto": CUDA when available, else CPU (paper section 4.2). Or "cpu", "cuda", "cuda:1".
 device: auto
 # torch intra-op threads: the networks are small, and one thread beats two here (benchmarks/throughput.py).

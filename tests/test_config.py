@@ -132,6 +132,8 @@ SCHEMA_RULES = [
     (["ppo.lr=fast"], "ppo.lr='fast' is not allowed; ppo.lr must be of type float"),
     (["ppo.total_frames=1.5"], "ppo.total_frames='1.5' is not allowed; ppo.total_frames must be of type integer"),
     (["seed=x"], "seed='x' is not allowed; seed must be of type integer"),
+    (["seed_blocks=maybe"], "seed_blocks='maybe' is not allowed; seed_blocks must be of type bool"),
+    (["seed_blocks=false", "seed=2147483000"], "seed=2147483000 is not allowed; seed must be in [0, 2147447743]"),
     (["logger.wandb=maybe"], "logger.wandb='maybe' is not allowed; logger.wandb must be of type bool"),
     (["model.hidden_sizes=[a]"], "model.hidden_sizes[0]='a' is not allowed"),
     (["checkpoint.every_frames=0"], "checkpoint.every_frames=0 is not allowed; checkpoint.every_frames must be a posi"),

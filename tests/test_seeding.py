@@ -16,10 +16,10 @@ from safedrive.training.trainer import collector_seed, env_shapes, make_collecto
 ENVS = 8
 
 
-def first_observations(seed: int) -> torch.Tensor:
+def first_observations(seed: int, *more: str) -> torch.Tensor:
     """Each env's first observation in the first batch of a run's collector (EnvPool, 8 envs)."""
     small = [f"backend.num_envs={ENVS}", "ppo.frames_per_batch=64", "ppo.minibatch_size=32"]
-    run = check_config(composed([f"seed={seed}", *small]))
+    run = check_config(composed([f"seed={seed}", *small, *more]))
     config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
     env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
     agent = build_agent(config["variant"])
@@ -40,6 +40,10 @@ def test_consecutive_seeds_share_no_env():
     assert shared_rows(one, one) == ENVS and len({tuple(row.tolist()) for row in one}) == ENVS
     assert shared_rows(one, two) == 0
     torch.testing.assert_close(first_observations(2), two, rtol=0, atol=0)
+    # as runs saved before seed_blocks trained: seed 2's envs 0 to 6 are seed 1's envs 1 to 7
+    old = [first_observations(seed, "seed_blocks=false") for seed in (1, 2)]
+    assert shared_rows(*old) == ENVS - 1
+    torch.testing.assert_close(old[1][:-1], old[0][1:], rtol=0, atol=0)
 
 
 def test_each_seed_owns_a_block_of_env_seeds():

@@ -3,7 +3,8 @@
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
 before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``, a kickstart
-agent's ``aggregate``, ``kl_hold_frames`` and ``kl_floor`` and ``env.charge_lane_changes`` trained without them.
+agent's ``aggregate``, ``kl_hold_frames`` and ``kl_floor``, ``env.charge_lane_changes`` and ``seed_blocks`` trained
+without them.
 :func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
 so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
 
@@ -20,6 +21,8 @@ so that old runs still evaluate, resume and report; every reader of a saved conf
 {'aggregate': None, 'kl_hold_frames': 0, 'kl_floor': 0.0, 'kl_floor_scope': 'all', '_target_': ...}
 >>> upgrade({"env": {"id": "highway-v0"}})["env"]
 {'charge_lane_changes': False, 'id': 'highway-v0'}
+>>> upgrade({"seed": 1})
+{'seed_blocks': False, 'seed': 1}
 >>> flat({"ppo": {"lr": 0.001, "gamma": 0.98}, "seed": 1})
 {'ppo.lr': 0.001, 'ppo.gamma': 0.98, 'seed': 1}
 """
@@ -51,6 +54,7 @@ OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 OLD_MODEL_CLOSING = {"closing": False}
 OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0, "kl_floor": 0.0, "kl_floor_scope": "all"}
 OLD_ENV = {"charge_lane_changes": False}
+OLD_TOP = {"seed_blocks": False}  # the training envs seeded with seed + frames
 KICKSTART_AGENTS = ("safedrive.agents.kickstart.", "safedrive.agents.kickstart_lagrangian.")
 
 
@@ -59,7 +63,7 @@ def upgrade(config: Any) -> Any:
     model node that predates ``model.name`` completed with the MLP's keys, a ppo node that predates
     ``ppo.lr_schedule`` with a constant rate, and the keys added since with how runs before them trained
     (``model.closing`` false, a kickstart agent's ``aggregate`` null, ``kl_hold_frames`` 0 and ``kl_floor`` 0,
-    ``env.charge_lane_changes`` false)."""
+    ``env.charge_lane_changes`` false, ``seed_blocks`` false)."""
     config = _targets(config)
     if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping) and "name" not in config["model"]:
         config = {**config, "model": {**config["model"], **OLD_MODEL}}
@@ -69,6 +73,8 @@ def upgrade(config: Any) -> Any:
         config = {**config, "model": {**OLD_MODEL_CLOSING, **config["model"]}}
     if isinstance(config, Mapping) and isinstance(config.get("env"), Mapping):
         config = {**config, "env": {**OLD_ENV, **config["env"]}}
+    if isinstance(config, Mapping) and "seed" in config:  # a whole run's config
+        config = {**OLD_TOP, **config}
     return _old_agent(config)
 
 

@@ -239,6 +239,7 @@ class Config:
     final_eval: FinalEvalConfig = MISSING
     tune: TuneConfig = MISSING
     seed: int = MISSING
+    seed_blocks: bool = MISSING
     device: str = MISSING
     torch_threads: int = MISSING
     progress: bool = MISSING
@@ -254,8 +255,11 @@ class Config:
         require(isinstance(backend, backends), "backend.name", backend, f"one of {list(registry())}")
         backend.check_env(self.env.id, self.env.config)
         key, envs = backend.batch
-        top = (SEED_LIMIT + 1) // envs - 1 - self.ppo.planned_frames
-        fits = "(seed + frames) * envs + env index fits in int32"  # the collector's seeds (training.trainer)
+        if self.seed_blocks:  # the collector's seeds (training.trainer.collector_seed)
+            top, fits = (SEED_LIMIT + 1) // envs - 1 - self.ppo.planned_frames, "(seed + frames) * envs + env index"
+        else:
+            top, fits = SEED_LIMIT - self.ppo.planned_frames - envs, "seed + frames + env index"
+        fits += " fits in int32"
         require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] ({fits})")
         require(
             self.ppo.frames_per_batch % envs == 0,

@@ -52,17 +52,20 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def collector_seed(seed: int, frames: int, envs: int) -> int:
-    """The seed of a run's collector from ``frames`` on: ``(seed + frames) * envs``.
+def collector_seed(seed: int, frames: int, envs: int, blocks: bool = True) -> int:
+    """The seed of a run's collector from ``frames`` on: ``(seed + frames) * envs`` (``seed_blocks``).
 
     EnvPool seeds env ``i`` with the seed it is given plus ``i``, so runs of seeds 1 and 2 seeded with 1 and 2
     would share all their envs but one. Scaled by the envs, each ``seed + frames`` owns a block of its own.
+    ``blocks`` false gives ``seed + frames``, as runs saved before ``seed_blocks`` trained.
 
     Examples:
         >>> collector_seed(1, 0, 64), collector_seed(2, 0, 64), collector_seed(1, 1024, 64)
         (64, 128, 65600)
+        >>> collector_seed(1, 1024, 64, blocks=False)
+        1025
     """
-    return (seed + frames) * envs
+    return (seed + frames) * envs if blocks else seed + frames
 
 
 def make_collector(env_fn: Callable[[], EnvBase], policy: Any, run: Config, device: torch.device, frames: int) -> Any:
@@ -78,7 +81,7 @@ def make_collector(env_fn: Callable[[], EnvBase], policy: Any, run: Config, devi
     )
     # The collector resets its envs when it is built; reseed, then reset again so that the
     # first batch already starts from seeded episodes.
-    collector.set_seed(collector_seed(run.seed, frames, run.backend.batch[1]))
+    collector.set_seed(collector_seed(run.seed, frames, run.backend.batch[1], run.seed_blocks))
     collector.reset()
     return collector
 
