@@ -33,7 +33,7 @@ NAMED = {
     "model": {"name": "mlp", "closing": False},
     "ppo": {"lr_schedule": "constant"},
 }
-CONFIG = {key: NAMED.get(key, {}) for key in CONFIG_KEYS} | {"seed": 1}
+CONFIG = {key: NAMED.get(key, {}) for key in CONFIG_KEYS} | {"seed": 1, "seed_blocks": True}
 
 
 def save_good(path: Path) -> bytes:
