@@ -19,8 +19,12 @@ from safedrive.training.trainer import env_shapes, make_collector
 SMALL = ["backend.num_envs=8", "ppo.frames_per_batch=128", "ppo.minibatch_size=32", "ppo.num_epochs=2"]
 
 
-def agent_and_batch(variant: str, compile_loss: bool, batch: bool = False) -> tuple[Any, TensorDictBase | None]:
-    run = check_config(composed([f"variant={variant}", f"ppo.compile={compile_loss}", *SMALL]))
+def agent_and_batch(
+    variant: str, compile_loss: bool, batch: bool = False, more: tuple[str, ...] = ()
+) -> tuple[Any, TensorDictBase | None]:
+    """A built agent of ``variant`` (8 envs, 128 frames per batch, ``more`` overrides) and, with ``batch``, the first
+    batch of its run's collector."""
+    run = check_config(composed([f"variant={variant}", f"ppo.compile={compile_loss}", *SMALL, *more]))
     config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
     env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
     torch.manual_seed(0)

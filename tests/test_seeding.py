@@ -2,31 +2,17 @@
 
 from __future__ import annotations
 
-from functools import partial
-
 import torch
-from omegaconf import OmegaConf
 
-from safedrive.config.cli import composed
-from safedrive.config.schema import check_config
-from safedrive.config.variants import build_agent, build_transforms
-from safedrive.envs.factory import make_env
-from safedrive.training.trainer import collector_seed, env_shapes, make_collector
+from safedrive.training.trainer import collector_seed
+from tests.test_agent import agent_and_batch
 
-ENVS = 8
+ENVS = 8  # test_agent's SMALL
 
 
 def first_observations(seed: int, *more: str) -> torch.Tensor:
     """Each env's first observation in the first batch of a run's collector (EnvPool, 8 envs)."""
-    small = [f"backend.num_envs={ENVS}", "ppo.frames_per_batch=64", "ppo.minibatch_size=32"]
-    run = check_config(composed([f"seed={seed}", *small, *more]))
-    config = OmegaConf.to_container(OmegaConf.structured(run), resolve=True)
-    env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
-    agent = build_agent(config["variant"])
-    agent.build(*env_shapes(env_fn), run.ppo, run.model, torch.device("cpu"))
-    collector = make_collector(env_fn, agent.actor, run, torch.device("cpu"), 0)
-    data = next(iter(collector))
-    collector.shutdown()
+    _, data = agent_and_batch("baseline", False, batch=True, more=(f"seed={seed}", *more))
     return data["observation"][:, 0]
 
 
