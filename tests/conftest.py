@@ -79,6 +79,39 @@ TINY_ENVPOOL = [
 SWEEP = ["variant=baseline,soft,hard", "seed=1,2", *TINY_ENVPOOL]
 
 
+def shared_fixtures(item: pytest.Item) -> list[str]:
+    """The module- and session-scoped fixtures of this suite (not pytest's own) that ``item`` uses."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return []
+    found = []
+    for name in info.names_closure:
+        fixture = (info.name2fixturedefs.get(name) or [None])[-1]
+        if fixture is not None and fixture.scope in ("module", "session") and fixture.baseid:
+            found.append(f"{fixture.baseid}::{name}")
+    return found
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The suite runs on two pytest-xdist workers (pyproject's ``-n 2 --dist loadgroup``). The tests that share a
+    module- or session-scoped fixture of ours (the sweep below, a module's killed run) go to one worker, so that the
+    fixture is made once: fixtures used by one test join one group, and their users with it."""
+    parent: dict[str, str] = {}
+
+    def root(key: str) -> str:
+        while parent.setdefault(key, key) != key:
+            key = parent[key]
+        return key
+
+    uses = [(item, shared_fixtures(item)) for item in items]
+    for _, keys in uses:
+        for key in keys[1:]:
+            parent[root(key)] = root(keys[0])
+    for item, keys in uses:
+        if keys:
+            item.add_marker(pytest.mark.xdist_group(root(keys[0])))
+
+
 @pytest.fixture(scope="session")
 def sweep_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A real Hydra multirun, 3 variants x 2 seeds on envpool, CSV and offline wandb on; made once per session."""
