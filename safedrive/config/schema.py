@@ -256,11 +256,10 @@ class Config:
         backend.check_env(self.env.id, self.env.config)
         key, envs = backend.batch
         if self.seed_blocks:  # the collector's seeds (training.trainer.collector_seed)
-            top, fits = (SEED_LIMIT + 1) // envs - 1 - self.ppo.planned_frames, "(seed + frames) * envs + env index"
+            top, rule = (SEED_LIMIT + 1) // envs - 1 - self.ppo.planned_frames, "(seed + frames) * envs + env index"
         else:
-            top, fits = SEED_LIMIT - self.ppo.planned_frames - envs, "seed + frames + env index"
-        fits += " fits in int32"
-        require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] ({fits})")
+            top, rule = SEED_LIMIT - self.ppo.planned_frames - envs, "seed + frames + env index"
+        require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] ({rule} fits in int32)")
         require(
             self.ppo.frames_per_batch % envs == 0,
             "ppo.frames_per_batch",
