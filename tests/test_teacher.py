@@ -74,3 +74,12 @@ def test_the_early_teacher_is_a_reference_of_evaluate(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         evaluate([str(tmp_path), "--rule", "--change-ttc", "20"])
     assert info.value.code == 2 and "give --rule --constant as well" in capsys.readouterr().err
+
+
+def test_ttc_with_a_constant_is_refused_in_one_line(tmp_path, capsys):
+    """``--ttc`` is the rule's threshold: with ``--constant`` (behind the shield's own) it would be ignored."""
+    with pytest.raises(SystemExit) as info:
+        evaluate([str(tmp_path), "--rule", "--constant", "slower", "--shield", "--ttc", "10"])
+    err = capsys.readouterr().err.strip()
+    assert info.value.code == 2 and "\n" not in err and "--ttc is not allowed with --constant" in err, err
+    assert not any(tmp_path.iterdir())  # refused before anything is written
