@@ -84,20 +84,20 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     )
     parser.add_argument("--video", type=int, default=0, metavar="K", help="record K episodes to mp4 (gym backend)")
     args = parser.parse_args(argv)
+    if args.ttc is not None and args.constant is not None:
+        parser.error("--ttc is not allowed with --constant: it is the rule's (the shield's: conf/variant/shield.yaml)")
+    args.ttc = EvalSetup.ttc if args.ttc is None else args.ttc
     for flag, value, low in (
         ("--episodes", args.episodes, 1),
         ("--num-envs", args.num_envs, 1),
         ("--video", args.video, 0),
-        ("--ttc", 0 if args.ttc is None else args.ttc, 0),
+        ("--ttc", args.ttc, 0),
         ("--change-ttc", 0 if args.change_ttc is None else args.change_ttc, 0),
     ):
         if not value >= low:  # a NaN is refused too
             parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
     if not args.rule and (args.constant is not None or args.shield):
         parser.error("--constant and --shield describe a reference policy: give --rule as well")
-    if args.ttc is not None and args.constant is not None:
-        parser.error("--ttc is not allowed with --constant: it is the rule's (the shield's: conf/variant/shield.yaml)")
-    args.ttc = EvalSetup.ttc if args.ttc is None else args.ttc
     if args.change_ttc is not None and args.constant is None:
         parser.error("--change-ttc changes the lanes of a constant meta-action: give --rule --constant as well")
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
