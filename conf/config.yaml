@@ -43,6 +43,9 @@ checkpoint:
   # Write checkpoint.pt (atomically) once this many frames have been collected since the last one, and
   # at the end. At one batch, a kill loses at most the batch in flight.
   every_frames: ${ppo.frames_per_batch}
+  # Also keep the first checkpoint at or past each of these frame counts, in <run dir>/snapshots/<frames>/
+  # (a run directory of its own, to evaluate), e.g. [300000]. May change on resume.
+  keep_frames: []
 
 hydra:
   run:

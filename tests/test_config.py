@@ -121,7 +121,7 @@ SCHEMA_RULES = [
     (["+env.deviaton=road"], "env.deviaton is not a known key; allowed: id, deviation"),
     (["model.width=3"], "model.width is not a known key; allowed: name, hidden_sizes, activation"),
     (["logger.tensorboard=true"], "logger.tensorboard is not a known key; allowed: csv, wandb, project"),
-    (["+checkpoint.keep=3"], "checkpoint.keep is not a known key; allowed: every_frames"),
+    (["+checkpoint.keep=3"], "checkpoint.keep is not a known key; allowed: every_frames, keep_frames"),
     (["variant=soft", f"+{RB}.beta=1"], f"{RB}.beta is not a known key; allowed: alpha"),
     (["variant=hard", f"+{ST}.c_max=1"], f"{ST}.c_max is not a known key"),
     (["backend=gym", "backend.num_envs=4"], "backend.num_envs is not a known key; allowed: name, num_workers"),
@@ -138,6 +138,12 @@ SCHEMA_RULES = [
     (["model.hidden_sizes=[a]"], "model.hidden_sizes[0]='a' is not allowed"),
     (["checkpoint.every_frames=0"], "checkpoint.every_frames=0 is not allowed; checkpoint.every_frames must be a posi"),
     (["ppo.total_frames=-5"], "ppo.total_frames=-5 is not allowed"),
+    (
+        ["ppo.total_frames=2000", "checkpoint.keep_frames=[1024,3072]"],  # whole batches of 1024: 2048 frames
+        "checkpoint.keep_frames[1]=3072 is not allowed; checkpoint.keep_frames[1] must be in [1, 2048] (the run's",
+    ),
+    (["checkpoint.keep_frames=[0]"], "checkpoint.keep_frames[0]=0 is not allowed; checkpoint.keep_frames[0] must be"),
+    (["checkpoint.keep_frames=[x]"], "checkpoint.keep_frames[0]='x' is not allowed"),
     (["variant=soft,hard"], "variant=soft,hard gives several values: add -m"),
     (["-m", "variant=soft,hard", "ppo.gamma=0.9,0"], "ppo.gamma=0.0 is not allowed; ppo.gamma must be in (0, 1]"),
     (["-m", "seed=1,x"], "seed='x' is not allowed"),
@@ -167,7 +173,10 @@ def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_p
     with pytest.raises(ConfigError, match=r"its config.yaml: env is missing"):
         check_command_line([f"resume={tmp_path}"])
     OmegaConf.save(compose_cfg(), tmp_path / "config.yaml", resolve=True)
-    allowed = r"\(allowed with resume: progress, device, torch_threads, ppo.compile, final_eval, tune, and Hydra's"
+    allowed = (
+        r"\(allowed with resume: progress, device, torch_threads, ppo.compile, final_eval, tune, "
+        r"checkpoint.keep_frames, and Hydra's"
+    )
     with pytest.raises(ConfigError, match=rf"drop ppo.lr=1 {allowed}"):
         check_command_line([f"resume={tmp_path}", "ppo.lr=1"])
     assert check_command_line([f"resume={tmp_path}", "progress=false"]) == 1

@@ -24,9 +24,12 @@ from safedrive.config.schema import check_config, describe_error, typed
 from safedrive.envs.backend import resource_keys
 from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
-# May differ on resume: they change the display, the device, the thread count or whether the loss is compiled,
-# not what the run learns (beyond float rounding). A saved config that predates one of them takes this command's.
-RESUME_OVERRIDES = ("progress", "device", "torch_threads", "ppo.compile", "final_eval", "tune")
+# May differ on resume: they change the display, the device, the thread count, whether the loss is compiled or
+# which snapshots are kept, not what the run learns (beyond float rounding). A saved config that predates one of
+# them takes this command's.
+RESUME_OVERRIDES = (
+    "progress", "device", "torch_threads", "ppo.compile", "final_eval", "tune", "checkpoint.keep_frames"
+)  # fmt: skip
 RESUME_KEYS = ("policy", "critic", "optimizer", "rng", "history", "complete")
 
 

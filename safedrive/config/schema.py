@@ -177,6 +177,7 @@ class LoggerConfig:
 @dataclass
 class CheckpointConfig:
     every_frames: int = MISSING
+    keep_frames: list[int] = field(default_factory=list)  # snapshots (safedrive.training.snapshots)
 
     def __post_init__(self) -> None:
         check_table(self, "checkpoint", {"every_frames": POSITIVE_INT})
@@ -260,6 +261,9 @@ class Config:
         else:
             top, rule = SEED_LIMIT - self.ppo.planned_frames - envs, "seed + frames + env index"
         require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] ({rule} fits in int32)")
+        for i, keep in enumerate(self.checkpoint.keep_frames):
+            planned = self.ppo.planned_frames
+            require(1 <= keep <= planned, f"checkpoint.keep_frames[{i}]", keep, f"in [1, {planned}] (the run's frames)")
         require(
             self.ppo.frames_per_batch % envs == 0,
             "ppo.frames_per_batch",

@@ -26,6 +26,7 @@ class Recorder:
         planned: the frames of the whole run (its last checkpoint is written there, complete).
         history: the rows of the checkpoint a resumed run continues from.
         frames: the frames of that checkpoint.
+        logged: called with the frames of each checkpoint once the rows it covers are logged (the snapshots).
     """
 
     def __init__(
@@ -36,8 +37,9 @@ class Recorder:
         planned: int,
         history: Sequence[Row] = (),
         frames: int = 0,
+        logged: Callable[[int], object] | None = None,
     ) -> None:
-        self.save, self.logger = save, logger
+        self.save, self.logger, self.logged = save, logger, logged
         self.every_frames, self.planned = every_frames, planned
         self.rows: list[Row] = list(history)
         self.new: list[dict[str, float]] = []
@@ -55,6 +57,8 @@ class Recorder:
             for step, row in self.pending:  # only once the checkpoint covers them
                 self.logger.log_scalars(row, step=step)
             self.pending, self.saved = [], frames
+            if self.logged is not None:
+                self.logged(frames)
 
 
 def repair_logs(run_dir: Path, history: Sequence[tuple[int, Mapping[str, float]]], logger: Any) -> int:

@@ -36,6 +36,7 @@ from safedrive.training.loggers import make_logger
 from safedrive.training.metrics import batch_metrics
 from safedrive.training.recorder import Recorder, logs_missing, repair_logs
 from safedrive.training.resources import cpu_budget
+from safedrive.training.snapshots import keep_snapshots
 
 log = logging.getLogger(__name__)
 
@@ -224,7 +225,8 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     def save(at: int, rows: list, complete: bool) -> None:
         save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=complete)
 
-    recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames)
+    snapshots = partial(keep_snapshots, run_dir, keep_frames=run.checkpoint.keep_frames)
+    recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames, snapshots)
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
     try:
         batches(collector, agent, LearningRate.of(run.ppo), recorder, progress, frames, run_dir)
