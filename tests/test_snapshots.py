@@ -14,7 +14,7 @@ from safedrive.config.errors import ConfigError
 from safedrive.evaluate import main as evaluate
 from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.logs import csv_steps
-from safedrive.training.snapshots import keep_snapshots, snapshot_dir
+from safedrive.training.snapshots import keep_snapshots, run_label, snapshot_dir
 from safedrive.training.trainer import train
 
 BATCH = 64
@@ -62,11 +62,13 @@ def test_a_snapshot_holds_the_policy_of_a_run_that_stopped_there(kept, tmp_path)
     assert not snapshot["complete"]
 
 
-def test_a_snapshot_evaluates_as_a_run(kept):
+def test_a_snapshot_evaluates_as_a_run_and_tables_name_it_by_its_run(kept, capsys):
     evaluate([str(snapshot_dir(kept, 192)), "--episodes", "4", "--num-envs", "4"])
     result = json.loads((snapshot_dir(kept, 192) / "eval.json").read_text())
     assert result["frames"] == 192 and result["episodes"] == 4
     assert not (kept / "eval.json").exists()
+    assert run_label(snapshot_dir(kept, 192)) == "run@192" and run_label(kept) == "run"
+    assert "| run@192 | " in capsys.readouterr().out
 
 
 def test_a_snapshot_already_there_is_kept_and_a_cut_copy_is_replaced(kept, tmp_path):

@@ -35,6 +35,7 @@ from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shap
 from safedrive.policies.rule import rule_actor
 from safedrive.policies.teacher import Teacher
 from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
+from safedrive.training.snapshots import run_label
 
 DEFAULT_SEED = 12345
 DEFAULT_ENVS = 10
@@ -177,7 +178,7 @@ def evaluate_run(run_dir: Path, args: EvalSetup) -> dict[str, Any]:
         "bare": args.bare,
     }
     transforms = deployed_transforms(cfg["variant"], args.bare)
-    result = meta | measure(cfg["env"], actor, args, transforms, f"{run_dir.name} ({args.backend})")
+    result = meta | measure(cfg["env"], actor, args, transforms, f"{run_label(run_dir)} ({args.backend})")
     if args.video:
         videos = record_videos(cfg, actor, args.video, args.seed, run_dir / "videos", args.stochastic)
         result["videos"] = [str(path) for path in videos]
@@ -223,7 +224,7 @@ def table(results: Sequence[dict[str, Any]]) -> str:
         for name in METRICS:
             value = result["metrics"][name]
             cells.append(f"{value['mean']:.3g} [{value['low']:.3g}, {value['high']:.3g}]")
-        lines.append(f"| {Path(result['run']).name} | " + " | ".join(cells) + " |")
+        lines.append(f"| {run_label(Path(result['run']))} | " + " | ".join(cells) + " |")
     lines += [
         "",
         "| run | crashes | ego into other | other into ego | unknown | " + " | ".join(ACTION_NAMES) + " | shielded |",
@@ -235,5 +236,7 @@ def table(results: Sequence[dict[str, Any]]) -> str:
         actions = [f"{share:.1%}" for share in result["action_shares"].values()]
         shielded = result.get("shielded_share")
         actions.append("-" if shielded is None else f"{shielded:.1%}")
-        lines.append(f"| {Path(result['run']).name} | {result['crashes']} | " + " | ".join(cells + actions) + " |")
+        lines.append(
+            f"| {run_label(Path(result['run']))} | {result['crashes']} | " + " | ".join(cells + actions) + " |"
+        )
     return "\n".join(lines)

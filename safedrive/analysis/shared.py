@@ -15,6 +15,8 @@ from typing import Any, Protocol
 
 from scipy import stats
 
+from safedrive.training.snapshots import run_label
+
 # what must match for two evaluations to hold the same episodes
 SAME_EPISODES = ("eval_seed", "episodes", "backend", "num_envs")
 
@@ -99,7 +101,7 @@ def shared_section(
         ]
         for name, run, row in rows:
             lines.append(
-                f"| {name} | {run.path.name} | {row['both']} | {row['run_only']} | {row['reference_only']} "
+                f"| {name} | {run_label(run.path)} | {row['both']} | {row['run_only']} | {row['reference_only']} "
                 f"| {row['p_mcnemar']:.3g} |"
             )
         lines.append("")

@@ -28,6 +28,14 @@ def snapshot_dir(run_dir: Path, keep: int) -> Path:
     return run_dir / SNAPSHOTS / str(keep)
 
 
+def run_label(run_dir: Path) -> str:
+    """How tables name a run directory: its name, or ``<run>@<frames>`` for a snapshot
+    (``0_kickstart_seed4@300000``)."""
+    if run_dir.parent.name == SNAPSHOTS:
+        return f"{run_dir.parent.parent.name}@{run_dir.name}"
+    return run_dir.name
+
+
 def keep_snapshots(run_dir: Path, frames: int, keep_frames: Sequence[int]) -> list[Path]:
     """Copies the run, whose checkpoint and logs stand at ``frames``, for each of ``keep_frames`` that ``frames``
     has reached and that has no snapshot yet; returns the snapshots made."""
