@@ -6,8 +6,9 @@
 Each config trains ``--frames`` frames on EnvPool (``+experiment=driver``, no logger, no evaluation) in this
 process, one after the other; the script prints the wall time, the frames per second, the time a 1M-frame run
 takes at that rate (the budget: 15 minutes), and each config's time over Table 1's PPO (the first row). A
-kickstart run's first ``warmup_frames`` (50k; 100k for ``driver_kickstart``) are its warm start, where the
-teacher drives: ``--frames`` at or below them time the warm start alone.
+kickstart run's first ``warmup_frames`` (50k; 100k for ``driver_kickstart`` and ``driver_kickstart_dagger``) are
+its warm start, where the teacher drives: ``--frames`` at or below them time the warm start alone. ``torch_threads=2``
+gives the update both cores (the env's threads idle while it runs); the default is 1.
 """
 
 from __future__ import annotations
@@ -29,6 +30,9 @@ CONFIGS = {
     "driver, variant=kickstart": ["+experiment=driver", "variant=kickstart"],
     "+experiment=driver_kickstart": ["+experiment=driver_kickstart"],
     "+experiment=driver_scratch": ["+experiment=driver_scratch"],
+    "+experiment=driver_scratch, torch_threads=2": ["+experiment=driver_scratch", "torch_threads=2"],
+    "+experiment=driver_scratch_charged": ["+experiment=driver_scratch_charged"],
+    "+experiment=driver_kickstart_dagger": ["+experiment=driver_kickstart_dagger"],
 }
 BUDGET_MIN = 15.0
 
