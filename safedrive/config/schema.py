@@ -261,8 +261,8 @@ class Config:
         else:
             top, rule = SEED_LIMIT - self.ppo.planned_frames - envs, "seed + frames + env index"
         require(0 <= self.seed <= top, "seed", self.seed, f"in [0, {top}] ({rule} fits in int32)")
+        planned = self.ppo.planned_frames
         for i, keep in enumerate(self.checkpoint.keep_frames):
-            planned = self.ppo.planned_frames
             require(1 <= keep <= planned, f"checkpoint.keep_frames[{i}]", keep, f"in [1, {planned}] (the run's frames)")
         require(
             self.ppo.frames_per_batch % envs == 0,
