@@ -59,6 +59,8 @@ class EvalSetup:
     ttc: float = 8.0
     constant: str | None = None
     change_ttc: float | None = None
+    first: str = "left"
+    escape_ttc: float | None = None
     shield: bool = False
 
 
@@ -202,15 +204,20 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     elif args.change_ttc is None:
         policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
     else:
-        teacher = Teacher(lanes, args.constant, shield=False, change_ttc=args.change_ttc)
+        teacher = Teacher(
+            lanes, args.constant, False, change_ttc=args.change_ttc, first=args.first, escape_ttc=args.escape_ttc
+        )
         policy = TensorDictModule(teacher, in_keys=["observation"], out_keys=["action"])
         name = f"{args.constant}, lane changes at TTC {args.change_ttc:g} s"
+        name += "" if args.first == "left" else f", {args.first} first"
+        name += "" if args.escape_ttc is None else f", FASTER past a vehicle alongside under {args.escape_ttc:g} s"
     transforms = deployed_transforms(cfg["variant"], bare=not args.shield)
     variant = f"{name} + shield" if args.shield else name
     ttc = args.ttc if args.constant is None else None
     meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
     if args.change_ttc is not None:
         meta["change_ttc"] = args.change_ttc
+        meta |= {"first": args.first, "escape_ttc": args.escape_ttc}
     result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result

@@ -25,7 +25,9 @@ from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, check
 __all__ = ["RulePolicy", "TTCShield", "rule_actor"]
 
 ACTION_INDEX = {name: index for index, name in enumerate(ACTION_NAMES)}
-LANE_LEFT, IDLE, LANE_RIGHT, SLOWER = (ACTION_INDEX[name] for name in ("LANE_LEFT", "IDLE", "LANE_RIGHT", "SLOWER"))
+LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (
+    ACTION_INDEX[name] for name in ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
+)
 # a vehicle's centre within this lateral distance of a lane's centre means its body overlaps the lane
 OCCUPIES = (LANE_WIDTH + VEHICLE_WIDTH) / 2
 
@@ -77,12 +79,20 @@ class RulePolicy(nn.Module):
 
     def lane_clear(self, vehicles: torch.Tensor, ego_centre: torch.Tensor, offset: int) -> torch.Tensor:
         """``[N]`` whether the lane ``offset`` lanes from the ego's exists and has room to move into."""
+        exists, alongside, ttc = self.lane_view(vehicles, ego_centre, offset)
+        return exists & ~alongside & (ttc >= self.ttc)
+
+    def lane_view(
+        self, vehicles: torch.Tensor, ego_centre: torch.Tensor, offset: int
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``[N]`` each, of the lane ``offset`` lanes from the ego's: whether it exists, whether a vehicle in it is
+        within the gaps (``front_gap`` ahead, ``rear_gap`` behind), and the ego's time to collision there."""
         centre = ego_centre + offset * LANE_WIDTH
         exists = (centre > -LANE_WIDTH / 2) & (centre < LANE_WIDTH * (self.lanes_count - 0.5))
         dx = vehicles[:, 1:, 1]
         near = (dx < VEHICLE_LENGTH + self.front_gap) & (dx > -(VEHICLE_LENGTH + self.rear_gap))
-        blocked = (self._occupies(vehicles, centre) & near).any(dim=-1)
-        return exists & ~blocked & (self.time_to_collision(vehicles, centre) >= self.ttc)
+        alongside = (self._occupies(vehicles, centre) & near).any(dim=-1)
+        return exists, alongside, self.time_to_collision(vehicles, centre)
 
     @staticmethod
     def _occupies(vehicles: torch.Tensor, centre: torch.Tensor) -> torch.Tensor:
@@ -91,13 +101,18 @@ class RulePolicy(nn.Module):
         y = vehicles[:, :1, 2] + others[..., 2]
         return (others[..., 0] > 0.5) & ((y - centre.unsqueeze(-1)).abs() < OCCUPIES)
 
+    def locate(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The de-normalised vehicle rows ``[N, V, 7]`` of flat observations ``[N, 7 V]``, the ego's lane index
+        ``[N]`` and that lane's centre ``[N]`` (m)."""
+        vehicles = denormalize(observation, self.lanes_count)
+        lane = torch.round(vehicles[:, 0, 2] / LANE_WIDTH).clamp(0, self.lanes_count - 1)
+        return vehicles, lane, lane * LANE_WIDTH
+
     def assess(self, observation: torch.Tensor) -> dict[str, torch.Tensor]:
         """``[N]`` flags per flat observation ``[N, 7 V]``: ``danger`` (a short time to collision ahead),
         ``left`` / ``right`` (that lane is clear), ``left_exists`` / ``right_exists``, and ``action``
         (the rule's choice)."""
-        vehicles = denormalize(observation, self.lanes_count)
-        lane = torch.round(vehicles[:, 0, 2] / LANE_WIDTH).clamp(0, self.lanes_count - 1)
-        centre = lane * LANE_WIDTH
+        vehicles, lane, centre = self.locate(observation)
         danger = self.time_to_collision(vehicles, centre) < self.ttc
         left, right = self.lane_clear(vehicles, centre, -1), self.lane_clear(vehicles, centre, +1)
         action = torch.full(lane.shape, IDLE, dtype=torch.long, device=lane.device)

@@ -13,10 +13,12 @@ from torch import nn
 
 from safedrive.config.errors import ConfigError
 from safedrive.envs.highway import META_ACTIONS
-from safedrive.policies.rule import LANE_LEFT, LANE_RIGHT, RulePolicy, TTCShield
+from safedrive.policies.rule import FASTER, LANE_LEFT, LANE_RIGHT, RulePolicy, TTCShield
 from transforms._args import BOOLEAN, NON_NEGATIVE, OneOf, Optional, check
 
-__all__ = ["Teacher"]
+__all__ = ["SIDES", "Teacher"]
+
+SIDES = ("left", "right")  # the orders of an early lane change: the adjacent lane tried first
 
 
 class Teacher(nn.Module):
@@ -35,6 +37,13 @@ class Teacher(nn.Module):
         change_ttc: with a ``constant``, change to a clear adjacent lane where the rule at this time-to-collision
             threshold (s) would, before the shield must (its ``ttc``), and keep the constant elsewhere; ``None``:
             the constant throughout.
+        first: with ``change_ttc``, the adjacent lane that the early change tries first, ``left`` (the rule's
+            order, as for overtaking) or ``right`` (keep right: highway-env pays ``right_lane_reward`` there). The
+            shield's own changes keep the rule's order.
+        escape_ttc: with ``change_ttc``, where the time to collision ahead is under this (s) and the ego keeps its
+            lane, but a neighbouring lane that is free ahead (its time to collision at least ``change_ttc``) is
+            blocked only by a vehicle within the gaps, speed up (``FASTER``) to get clear of that vehicle; the
+            shield still overrules ``FASTER`` under its own ``ttc``. ``None``: never.
 
     Examples:
         >>> obs = torch.zeros(10, 7)
@@ -51,6 +60,9 @@ class Teacher(nn.Module):
         >>> early = Teacher(lanes_count=3, constant="slower", shield=True, change_ttc=25.0)
         >>> early(obs.flatten()).item()  # 20 s is under 25 s: LANE_LEFT, ahead of the shield
         0
+        >>> right = Teacher(lanes_count=3, constant="slower", shield=True, change_ttc=25.0, first="right")
+        >>> right(obs.flatten()).item()  # both neighbours are clear: the right one first
+        2
     """
 
     def __init__(
@@ -62,6 +74,8 @@ class Teacher(nn.Module):
         front_gap: float = 5.0,
         rear_gap: float = 3.0,
         change_ttc: float | None = None,
+        first: str = "left",
+        escape_ttc: float | None = None,
     ) -> None:
         super().__init__()
         check("constant", constant, Optional(OneOf(META_ACTIONS)))
@@ -69,7 +83,12 @@ class Teacher(nn.Module):
         check("change_ttc", change_ttc, Optional(NON_NEGATIVE))
         if change_ttc is not None and constant is None:
             raise ConfigError("change_ttc: the rule changes lanes at its own ttc; give it with a constant only")
-        self.constant, self.shield, self.change_ttc = constant, shield, change_ttc
+        check("first", first, OneOf(SIDES))
+        check("escape_ttc", escape_ttc, Optional(NON_NEGATIVE))
+        if change_ttc is None and (first != "left" or escape_ttc is not None):
+            raise ConfigError("first and escape_ttc: they act with the early lane changes; give change_ttc as well")
+        self.constant, self.shield, self.change_ttc, self.first = constant, shield, change_ttc, first
+        self.escape_ttc = escape_ttc
         self.rule = (TTCShield if shield else RulePolicy)(lanes_count, ttc, front_gap, rear_gap)
         self.planner = None if change_ttc is None else RulePolicy(lanes_count, change_ttc, front_gap, rear_gap)
 
@@ -79,9 +98,33 @@ class Teacher(nn.Module):
             return RulePolicy.forward(self.rule, observation)
         action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
         if self.planner is not None:
-            planned = self.planner(observation).to(action.device)
-            action = torch.where((planned == LANE_LEFT) | (planned == LANE_RIGHT), planned, action)
+            action = self.change_early(observation, action)
         return self.rule(observation, action) if self.shield else action.to(observation.device)
 
+    def change_early(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``action`` where the planner (the rule at ``change_ttc``) sees no danger, else a clear adjacent lane,
+        ``first`` first, else ``action``."""
+        flags = self.planner.assess(observation.reshape(-1, observation.shape[-1]))
+        sides = [(flags["left"], LANE_LEFT), (flags["right"], LANE_RIGHT)]
+        (near, near_action), (far, far_action) = sides[::-1] if self.first == "right" else sides
+        kept = action.reshape(-1).to(near.device)
+        change = torch.where(near, near_action, torch.where(far, far_action, kept))
+        planned = torch.where(flags["danger"], change, kept)
+        if self.escape_ttc is not None:
+            planned = torch.where(self.boxed_in(observation) & (planned == kept), FASTER, planned)
+        return planned.reshape(action.shape)
+
+    def boxed_in(self, observation: torch.Tensor) -> torch.Tensor:
+        """``[N]`` where the time to collision ahead is under ``escape_ttc`` and a neighbouring lane, free ahead at
+        ``change_ttc``, is blocked only by a vehicle within the gaps."""
+        planner = self.planner
+        vehicles, _, centre = planner.locate(observation.reshape(-1, observation.shape[-1]))
+        passable = torch.zeros(centre.shape, dtype=torch.bool, device=centre.device)
+        for offset in (-1, 1):
+            exists, alongside, ttc = planner.lane_view(vehicles, centre, offset)
+            passable |= exists & alongside & (ttc >= planner.ttc)
+        return passable & (planner.time_to_collision(vehicles, centre) < self.escape_ttc)
+
     def extra_repr(self) -> str:
-        return f"constant={self.constant}, shield={self.shield}, change_ttc={self.change_ttc}"
+        keys = ("constant", "shield", "change_ttc", "first", "escape_ttc")
+        return ", ".join(f"{key}={getattr(self, key)}" for key in keys)
