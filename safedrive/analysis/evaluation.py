@@ -199,14 +199,13 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     env_cfg = cfg["env"]
     lanes = int(env_cfg["config"]["lanes_count"])
     out_dir.mkdir(parents=True, exist_ok=True)
+    early = {"change_ttc": args.change_ttc, "first": args.first, "escape_ttc": args.escape_ttc}
     if args.constant is None:
         policy, name = rule_actor(lanes, ttc=args.ttc), "rule"
     elif args.change_ttc is None:
         policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
     else:
-        teacher = Teacher(
-            lanes, args.constant, False, change_ttc=args.change_ttc, first=args.first, escape_ttc=args.escape_ttc
-        )
+        teacher = Teacher(lanes, args.constant, shield=False, **early)
         policy = TensorDictModule(teacher, in_keys=["observation"], out_keys=["action"])
         name = f"{args.constant}, lane changes at TTC {args.change_ttc:g} s"
         name += "" if args.first == "left" else f", {args.first} first"
@@ -216,8 +215,7 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     ttc = args.ttc if args.constant is None else None
     meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
     if args.change_ttc is not None:
-        meta["change_ttc"] = args.change_ttc
-        meta |= {"first": args.first, "escape_ttc": args.escape_ttc}
+        meta |= early
     result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result

@@ -102,13 +102,14 @@ class Teacher(nn.Module):
         return self.rule(observation, action) if self.shield else action.to(observation.device)
 
     def change_early(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """``action`` where the planner (the rule at ``change_ttc``) sees no danger, else a clear adjacent lane,
-        ``first`` first, else ``action``."""
+        """``action`` where the planner (the rule at ``change_ttc``) sees no danger, else a clear adjacent lane
+        (``first`` first), else ``action``; and with ``escape_ttc``, ``FASTER`` where ``action`` stays but the ego
+        is :meth:`boxed_in`."""
         flags = self.planner.assess(observation.reshape(-1, observation.shape[-1]))
         sides = [(flags["left"], LANE_LEFT), (flags["right"], LANE_RIGHT)]
-        (near, near_action), (far, far_action) = sides[::-1] if self.first == "right" else sides
-        kept = action.reshape(-1).to(near.device)
-        change = torch.where(near, near_action, torch.where(far, far_action, kept))
+        (one_clear, one), (other_clear, other) = sides[::-1] if self.first == "right" else sides
+        kept = action.reshape(-1).to(one_clear.device)
+        change = torch.where(one_clear, one, torch.where(other_clear, other, kept))
         planned = torch.where(flags["danger"], change, kept)
         if self.escape_ttc is not None:
             planned = torch.where(self.boxed_in(observation) & (planned == kept), FASTER, planned)
