@@ -8,7 +8,8 @@ process, one after the other; the script prints the wall time, the frames per se
 takes at that rate (the budget: 15 minutes), and each config's time over Table 1's PPO (the first row). A
 kickstart run's first ``warmup_frames`` (50k; 100k for ``driver_kickstart`` and ``driver_kickstart_dagger``) are
 its warm start, where the teacher drives: ``--frames`` at or below them time the warm start alone. ``torch_threads=2``
-gives the update both cores (the env's threads idle while it runs); the default is 1.
+gives the update both cores (the env's threads idle while it runs); the default is 1. ``ppo.compile=true`` compiles
+the loss (policy and value networks included) with ``torch.compile``; its compile time is in its wall time.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ CONFIGS = {
     "+experiment=driver_kickstart": ["+experiment=driver_kickstart"],
     "+experiment=driver_scratch": ["+experiment=driver_scratch"],
     "+experiment=driver_scratch, torch_threads=2": ["+experiment=driver_scratch", "torch_threads=2"],
+    "+experiment=driver_scratch, ppo.compile=true": ["+experiment=driver_scratch", "ppo.compile=true"],
     "+experiment=driver_scratch_charged": ["+experiment=driver_scratch_charged"],
     "+experiment=driver_kickstart_dagger": ["+experiment=driver_kickstart_dagger"],
 }
