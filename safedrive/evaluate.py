@@ -55,7 +55,8 @@ from safedrive.training.checkpoint import checked_runs
 __all__ = ["deployed_transforms", "main", "summarize", "table"]
 
 
-def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+def build_parser() -> OneLineParser:
+    """The command line's arguments; :func:`parse_args` checks how they combine."""
     parser = OneLineParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("path", type=Path, help="a run directory, or a multirun directory of runs")
     parser.add_argument("--episodes", type=int, default=100, help="episodes per run (default 100)")
@@ -97,6 +98,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "--bare", action="store_true", help="the agent alone, without its variant's shield (into eval_bare*.json)"
     )
     parser.add_argument("--video", type=int, default=0, metavar="K", help="record K episodes to mp4 (gym backend)")
+    return parser
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.ttc is not None and args.constant is not None:
         parser.error("--ttc is not allowed with --constant: it is the rule's (the shield's: conf/variant/shield.yaml)")
