@@ -15,6 +15,8 @@ agent:
   kl_floor_scope: all        # where the floor holds: all, or lane_changes (the teacher's or the policy's; 0 elsewhere)
   balance: false             # weight the teacher's actions by the inverse of their share of each batch
   aggregate: null            # DAgger: the teacher term on states drawn from the last this many visited; null: the batch's
+  corrections: null          # a corrections.pt of safedrive.hindsight: its states and actions join the teacher term
+  corrections_coeff: 1.0     # ... their cross-entropy's weight there
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield
     _target_: safedrive.policies.teacher.Teacher
     lanes_count: ${env.config.lanes_count}

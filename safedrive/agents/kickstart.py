@@ -21,6 +21,12 @@ states visited, each with the teacher's action (:class:`~safedrive.agents.aggreg
 term of each minibatch (the warm start's cloning too) is computed on as many states drawn from it, not on the
 minibatch's own. The policy then keeps imitating the teacher on the states its earlier selves visited.
 
+With ``corrections`` (a ``corrections.pt`` of ``safedrive.hindsight``: teacher states where one other action,
+found in hindsight, avoids the teacher's crash), every teacher term gains ``corrections_coeff`` times the
+cross-entropy toward those actions on as many states drawn from the corrections: the student imitates a teacher
+improved by search (expert iteration, Anthony et al. 2017), and is logged on them (``kickstart/corrected``, the
+share of the corrections' states where its most likely action is the corrected one).
+
 Every batch logs ``kickstart/kl_weight``, ``kickstart/agreement`` (the share of the batch's states where the
 policy's most likely action is the teacher's, before the update), ``kickstart/teacher_share`` (the share of its
 executed actions that are the teacher's: 1 in the warm start), ``kickstart/warm`` and ``loss/teacher`` (the
@@ -30,10 +36,11 @@ cross-entropy, unweighted). What is deployed and evaluated is the actor alone.
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
@@ -41,9 +48,20 @@ from safedrive.agents.aggregate import Aggregate
 from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches
+from safedrive.config.errors import ConfigError
 from safedrive.policies.rule import LANE_LEFT, LANE_RIGHT
 from safedrive.policies.teacher import Teacher
-from transforms._args import BOOLEAN, NON_NEGATIVE, NON_NEGATIVE_INT, POSITIVE_INT, Check, OneOf, Optional, check
+from transforms._args import (
+    BOOLEAN,
+    NON_NEGATIVE,
+    NON_NEGATIVE_INT,
+    POSITIVE_INT,
+    ArgumentError,
+    Check,
+    OneOf,
+    Optional,
+    check,
+)
 
 FLOOR_SCOPES = ("all", "lane_changes")
 
@@ -88,6 +106,9 @@ class KickstartAgent(PPOAgent):
         kl_floor_scope: where the floor holds: ``all`` states, or ``lane_changes``, the states where the teacher's
             action or the policy's most likely action is LANE_LEFT or LANE_RIGHT (the weight falls to 0 on the
             others).
+        corrections: a ``corrections.pt`` file written by ``safedrive.hindsight``, whose states and corrected
+            actions join every teacher term; ``None``: none.
+        corrections_coeff: the corrections' cross-entropy's weight within the teacher term, >= 0.
     """
 
     def __init__(
@@ -101,6 +122,8 @@ class KickstartAgent(PPOAgent):
         kl_hold_frames: int = 0,
         kl_floor: float = 0.0,
         kl_floor_scope: str = "all",
+        corrections: str | None = None,
+        corrections_coeff: float = 1.0,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
@@ -115,6 +138,10 @@ class KickstartAgent(PPOAgent):
         check("kl_floor", kl_floor, floor)
         check("kl_floor_scope", kl_floor_scope, OneOf(FLOOR_SCOPES))
         self.kl_floor, self.kl_floor_scope = float(kl_floor), kl_floor_scope
+        check("corrections", corrections, Optional(Check(lambda value: isinstance(value, str), "a file path")))
+        check("corrections_coeff", corrections_coeff, NON_NEGATIVE)
+        self.fixes = None if corrections is None else load_corrections(Path(corrections))
+        self.corrections_coeff, self.corrections = float(corrections_coeff), None
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames, self.kl_hold_frames = float(kl_coeff), kl_decay_frames, kl_hold_frames
         self.frames = 0  # collected and trained on so far
@@ -126,6 +153,8 @@ class KickstartAgent(PPOAgent):
         self.gate = TeacherGate(self.actor, self.teacher).to(device)
         if self.aggregate_size is not None:
             self.aggregate = Aggregate(self.aggregate_size, obs_dim, device)
+        if self.fixes is not None:
+            self.corrections = corrections_ring(self.fixes, obs_dim, device)
         self.gate.warm.fill_(self.warm)
 
     @property
@@ -154,7 +183,15 @@ class KickstartAgent(PPOAgent):
         """The cross-entropy of the policy toward the teacher's actions on ``batch``, or, with ``aggregate``, on
         as many states drawn from the aggregated dataset. With ``outside``, the states outside the floor's scope
         count that much (those inside count 1), so that the term times the floored weight gives each state its
-        own weight."""
+        own weight. With ``corrections``, their cross-entropy is added, times ``corrections_coeff``."""
+        if self.corrections is not None:
+            fixes = self.corrections.sample(batch.shape[0])
+            fixed = nn.functional.cross_entropy(policy_logits(self.actor, fixes), fixes["teacher_action"])
+            return self.imitation(batch, outside) + self.corrections_coeff * fixed
+        return self.imitation(batch, outside)
+
+    def imitation(self, batch: TensorDictBase, outside: float | None = None) -> torch.Tensor:
+        """The teacher term without the corrections."""
         if self.aggregate is not None:
             batch = self.aggregate.sample(batch.shape[0])
         logits = policy_logits(self.actor, batch)
@@ -185,6 +222,7 @@ class KickstartAgent(PPOAgent):
             teacher_action = data["teacher_action"].reshape(-1)
             agreement = (logits.argmax(-1) == teacher_action).float().mean()
             driven = (data["action"].reshape(-1) == teacher_action).float().mean()
+            corrected = {} if self.corrections is None else {"kickstart/corrected": self.corrected()}
         weight, warm = self.kl_weight(self.frames), self.warm
         outside = self.kl_weight(self.frames, floored=False)
         share = None if outside == weight else outside / weight  # the outside states' weight, relative
@@ -208,7 +246,14 @@ class KickstartAgent(PPOAgent):
             "kickstart/agreement": float(agreement),
             "kickstart/teacher_share": float(driven),
             "kickstart/warm": float(warm),
+            **corrected,
         }
+
+    def corrected(self) -> float:
+        """The share of the corrections' states where the policy's most likely action is the corrected one."""
+        states = TensorDict({"observation": self.corrections.observation}, batch_size=[len(self.corrections)])
+        logits = policy_logits(self.actor, states)
+        return float((logits.argmax(-1) == self.corrections.teacher_action).float().mean())
 
     def warm_update(self, data: TensorDictBase) -> dict[str, float]:
         """Behaviour cloning of the actor and value regression of the critic, on a batch the teacher drove."""
@@ -252,3 +297,25 @@ class KickstartAgent(PPOAgent):
 def lane_change(action: torch.Tensor) -> torch.Tensor:
     """Where ``action`` is LANE_LEFT or LANE_RIGHT."""
     return (action == LANE_LEFT) | (action == LANE_RIGHT)
+
+
+def load_corrections(path: Path) -> dict[str, torch.Tensor]:
+    """The states and corrected actions of a ``corrections.pt``; a missing or malformed file is refused as the
+    ``corrections`` argument."""
+    wanted = "a corrections.pt file of safedrive.hindsight, with corrections in it"
+    if not path.is_file():
+        raise ArgumentError("corrections", str(path), wanted)
+    saved = torch.load(path, weights_only=True)
+    if not isinstance(saved, dict) or not {"observation", "action"} <= saved.keys() or len(saved["action"]) == 0:
+        raise ArgumentError("corrections", str(path), wanted)
+    return {"observation": saved["observation"].float(), "action": saved["action"].long()}
+
+
+def corrections_ring(fixes: dict[str, torch.Tensor], obs_dim: int, device: torch.device) -> Aggregate:
+    """The corrections as a full :class:`Aggregate`, for drawing minibatches; their width must be the env's."""
+    width = fixes["observation"].shape[-1]
+    if width != obs_dim:
+        raise ConfigError(f"variant.agent.corrections: its states are {width} wide, the env's {obs_dim}")
+    ring = Aggregate(len(fixes["action"]), obs_dim, device)
+    ring.add(fixes["observation"].to(device), fixes["action"].to(device))
+    return ring

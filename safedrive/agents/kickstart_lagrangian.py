@@ -35,6 +35,8 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         kl_hold_frames: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         kl_floor: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         kl_floor_scope: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        corrections: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        corrections_coeff: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
     def __init__(
@@ -52,6 +54,8 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         kl_hold_frames: int = 0,
         kl_floor: float = 0.0,
         kl_floor_scope: str = "all",
+        corrections: str | None = None,
+        corrections_coeff: float = 1.0,
     ) -> None:
         KickstartAgent.__init__(
             self,
@@ -64,5 +68,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
             kl_hold_frames,
             kl_floor,
             kl_floor_scope,
+            corrections,
+            corrections_coeff,
         )
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

@@ -3,8 +3,8 @@
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
 before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``, a kickstart
-agent's ``aggregate``, ``kl_hold_frames`` and ``kl_floor``, ``env.charge_lane_changes`` and ``seed_blocks`` trained
-without them.
+agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor`` and ``corrections``, ``env.charge_lane_changes`` and
+``seed_blocks`` trained without them.
 :func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
 so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
 
@@ -17,8 +17,8 @@ so that old runs still evaluate, resume and report; every reader of a saved conf
 >>> upgrade({"model": {"name": "attention", "heads": 2}})["model"]
 {'closing': False, 'name': 'attention', 'heads': 2}
 >>> kickstart = {"_target_": "safedrive.agents.kickstart.KickstartAgent"}
->>> upgrade({"variant": {"agent": kickstart}})["variant"]["agent"]  # doctest: +ELLIPSIS
-{'aggregate': None, 'kl_hold_frames': 0, 'kl_floor': 0.0, 'kl_floor_scope': 'all', '_target_': ...}
+>>> sorted(upgrade({"variant": {"agent": kickstart}})["variant"]["agent"].items())  # doctest: +ELLIPSIS
+[('_target_', ...), ('aggregate', None), ('corrections', None), ('corrections_coeff', 1.0), ('kl_floor', 0.0), ...]
 >>> upgrade({"env": {"id": "highway-v0"}})["env"]
 {'charge_lane_changes': False, 'id': 'highway-v0'}
 >>> upgrade({"seed": 1})
@@ -49,10 +49,17 @@ OLD_MODEL = {"name": "mlp", "embed_sizes": [], "heads": 0, "depth": 0}
 OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 
 # Keys added later with a default that is how every run before them trained: the attention's closing-rate
-# feature (off), the kickstart agents' aggregated dataset (none), teacher-term hold (0 frames) and floor (0, on all
-# states), and the lane-change charge (off).
+# feature (off), the kickstart agents' aggregated dataset (none), teacher-term hold (0 frames), floor (0, on all
+# states) and hindsight corrections (none), and the lane-change charge (off).
 OLD_MODEL_CLOSING = {"closing": False}
-OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0, "kl_floor": 0.0, "kl_floor_scope": "all"}
+OLD_KICKSTART = {
+    "aggregate": None,
+    "kl_hold_frames": 0,
+    "kl_floor": 0.0,
+    "kl_floor_scope": "all",
+    "corrections": None,
+    "corrections_coeff": 1.0,
+}
 OLD_ENV = {"charge_lane_changes": False}
 OLD_TOP = {"seed_blocks": False}  # the training envs seeded with seed + frames
 KICKSTART_AGENTS = ("safedrive.agents.kickstart.", "safedrive.agents.kickstart_lagrangian.")
