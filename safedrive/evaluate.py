@@ -92,6 +92,12 @@ def build_parser() -> OneLineParser:
         metavar="S",
         help="with --change-ttc: FASTER past a vehicle alongside under this time to collision ahead (s)",
     )
+    parser.add_argument(
+        "--last-ttc",
+        type=float,
+        metavar="S",
+        help="with --constant --shield: swerve to a lane free ahead, gaps ignored, under this TTC ahead (s)",
+    )
     parser.add_argument("--shield", action="store_true", help="with --rule: behind the shield variant's shield")
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument(
@@ -114,6 +120,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ("--ttc", args.ttc, 0),
         ("--change-ttc", 0 if args.change_ttc is None else args.change_ttc, 0),
         ("--escape-ttc", 0 if args.escape_ttc is None else args.escape_ttc, 0),
+        ("--last-ttc", 0 if args.last_ttc is None else args.last_ttc, 0),
     ):
         if not value >= low:  # a NaN is refused too
             parser.error(f"{flag}={value} is not allowed; {flag} must be >= {low}")
@@ -123,6 +130,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--change-ttc changes the lanes of a constant meta-action: give --rule --constant as well")
     if (args.first != "left" or args.escape_ttc is not None) and args.change_ttc is None:
         parser.error("--first and --escape-ttc act with the early lane changes: give --change-ttc as well")
+    if args.last_ttc is not None and (args.constant is None or not args.shield):
+        parser.error("--last-ttc swerves where the shield brakes: give --rule --constant --shield as well")
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32
     if not 0 <= args.seed <= top:
         parser.error(f"--seed={args.seed} is not allowed; --seed must be in [0, {top}]")

@@ -153,3 +153,51 @@ def test_ttc_with_a_constant_is_refused_in_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert info.value.code == 2 and "\n" not in err and "--ttc is not allowed with --constant" in err, err
     assert not any(tmp_path.iterdir())  # refused before anything is written
+
+
+IMMINENT = (10.0, 0.0, -10.0)  # bumper gap 5 m, closing at 10 m/s: a time to collision of 0.5 s
+BEHIND_LEFT, BESIDE_LEFT = (-7.0, -4.0, 0.0), (2.0, -4.0, 0.0)  # 2 m behind (within the 3 m gap), and beside
+
+
+@pytest.mark.parametrize(
+    "others, last_ttc, expected",
+    [
+        ((IMMINENT, BEHIND_LEFT, BEHIND_RIGHT), 1.0, "LANE_LEFT"),  # both sides within the gaps: swerve, left first
+        ((IMMINENT, BEHIND_LEFT, BEHIND_RIGHT), 0.4, "SLOWER"),  # 0.5 s is not under 0.4 s: the shield brakes
+        ((IMMINENT, BEHIND_LEFT, BEHIND_RIGHT), None, "SLOWER"),  # no swerve
+        ((IMMINENT, BESIDE_LEFT, BEHIND_RIGHT), 1.0, "LANE_RIGHT"),  # a car beside on the left: the right lane
+        ((IMMINENT, BESIDE_LEFT, (-2.0, 4.0, 0.0)), 1.0, "SLOWER"),  # cars beside on both sides: brake
+        ((IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, (20.0, -4.0, -10.0)), 1.0, "LANE_RIGHT"),  # the left lane: 1.5 s
+        ((IMMINENT,), 1.0, "LANE_LEFT"),  # a clear lane: the shield's own change, kept
+        ((FAR_SLOW, BEHIND_LEFT, BEHIND_RIGHT), 1.0, "SLOWER"),  # 20 s ahead: no swerve
+    ],
+)
+def test_the_last_moment_swerve_by_hand(others, last_ttc, expected):
+    teacher = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, last_ttc=last_ttc)
+    assert A[expected] == teacher(observation(*others, lane=1)).item()
+    right_first = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, first="right", last_ttc=1.0)
+    assert A["LANE_RIGHT"] == right_first(observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, lane=1)).item()
+    plain = Teacher(LANES, constant="slower", shield=True, last_ttc=1.0)  # without the early lane changes too
+    assert A["LANE_LEFT"] == plain(observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, lane=1)).item()
+
+
+def test_a_bad_last_ttc_is_one_line():
+    assert_one_line_error(
+        ["variant=kickstart", "variant.agent.teacher.last_ttc=-1"], "variant.agent.teacher.last_ttc=-1 is not"
+    )
+
+
+def test_the_swerve_is_a_reference_of_evaluate(tmp_path, capsys):
+    """``--last-ttc`` puts the shield inside the teacher, so that the swerve acts on the shield's action; at 0 s
+    (no time to collision is under it) that gives the reference behind the shield transform, number for number."""
+    common = ["--rule", "--constant", "slower", "--shield", "--episodes", "6", "--num-envs", "3", "--change-ttc", "20"]
+    [outside] = evaluate([str(tmp_path / "outside"), *common])
+    [inside] = evaluate([str(tmp_path / "inside"), *common, "--last-ttc", "0"])
+    assert inside["metrics"] == outside["metrics"] and inside["per_episode"] == outside["per_episode"]
+    [swerve] = evaluate([str(tmp_path / "swerve"), *common, "--last-ttc", "1"])
+    assert json.loads((tmp_path / "swerve" / "eval.json").read_text())["last_ttc"] == 1.0
+    assert swerve["variant"] == "slower, lane changes at TTC 20 s, a swerve under 1 s + shield"
+    with pytest.raises(SystemExit) as info:
+        evaluate([str(tmp_path / "bare"), "--rule", "--constant", "slower", "--last-ttc", "1"])
+    assert info.value.code == 2 and "give --rule --constant --shield as well" in capsys.readouterr().err
+    assert not (tmp_path / "bare").exists()  # refused before anything is written

@@ -61,6 +61,7 @@ class EvalSetup:
     change_ttc: float | None = None
     first: str = "left"
     escape_ttc: float | None = None
+    last_ttc: float | None = None
     shield: bool = False
 
 
@@ -200,25 +201,36 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     lanes = int(env_cfg["config"]["lanes_count"])
     out_dir.mkdir(parents=True, exist_ok=True)
     early = {"change_ttc": args.change_ttc, "first": args.first, "escape_ttc": args.escape_ttc}
+    own_shield = args.last_ttc is not None  # the swerve acts on the shield's action: the teacher holds the shield
     if args.constant is None:
         policy, name = rule_actor(lanes, ttc=args.ttc), "rule"
-    elif args.change_ttc is None:
+    elif args.change_ttc is None and not own_shield:
         policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
     else:
-        teacher = Teacher(lanes, args.constant, shield=False, **early)
+        teacher = Teacher(lanes, args.constant, shield=own_shield, **early, last_ttc=args.last_ttc)
         policy = TensorDictModule(teacher, in_keys=["observation"], out_keys=["action"])
-        name = f"{args.constant}, lane changes at TTC {args.change_ttc:g} s"
-        name += "" if args.first == "left" else f", {args.first} first"
-        name += "" if args.escape_ttc is None else f", FASTER past a vehicle alongside under {args.escape_ttc:g} s"
-    transforms = deployed_transforms(cfg["variant"], bare=not args.shield)
+        name = teacher_name(args)
+    transforms = deployed_transforms(cfg["variant"], bare=not args.shield or own_shield)
     variant = f"{name} + shield" if args.shield else name
     ttc = args.ttc if args.constant is None else None
     meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
     if args.change_ttc is not None:
         meta |= early
+    if own_shield:
+        meta["last_ttc"] = args.last_ttc
     result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
     write_result(out_dir, result, args.stochastic)
     return result
+
+
+def teacher_name(args: EvalSetup) -> str:
+    """A reference Teacher's name: its constant and its keys."""
+    name = str(args.constant)
+    if args.change_ttc is not None:
+        name += f", lane changes at TTC {args.change_ttc:g} s"
+        name += "" if args.first == "left" else f", {args.first} first"
+        name += "" if args.escape_ttc is None else f", FASTER past a vehicle alongside under {args.escape_ttc:g} s"
+    return name + ("" if args.last_ttc is None else f", a swerve under {args.last_ttc:g} s")
 
 
 def table(results: Sequence[dict[str, Any]]) -> str:

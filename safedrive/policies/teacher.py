@@ -44,6 +44,11 @@ class Teacher(nn.Module):
             lane, but a neighbouring lane that is free ahead (its time to collision at least ``change_ttc``) is
             blocked only by a vehicle within the gaps, speed up (``FASTER``) to get clear of that vehicle; the
             shield still overrules ``FASTER`` under its own ``ttc``. ``None``: never.
+        last_ttc: a last-moment swerve: where the time to collision ahead is under this (s) and the action (the
+            shield's, behind the shield) keeps the lane, change to an adjacent lane that is free ahead (its time
+            to collision at least ``ttc``) with no vehicle beside the ego (bumpers overlapping), ignoring the
+            gaps (``first`` first). ``None``: never. A crash then is near-certain in the lane: ``SLOWER`` cannot
+            go under the lowest target speed.
 
     Examples:
         >>> obs = torch.zeros(10, 7)
@@ -76,6 +81,7 @@ class Teacher(nn.Module):
         change_ttc: float | None = None,
         first: str = "left",
         escape_ttc: float | None = None,
+        last_ttc: float | None = None,
     ) -> None:
         super().__init__()
         check("constant", constant, Optional(OneOf(META_ACTIONS)))
@@ -88,18 +94,35 @@ class Teacher(nn.Module):
         if change_ttc is None and (first != "left" or escape_ttc is not None):
             raise ConfigError("first and escape_ttc: they act with the early lane changes; give change_ttc as well")
         self.constant, self.shield, self.change_ttc, self.first = constant, shield, change_ttc, first
-        self.escape_ttc = escape_ttc
+        check("last_ttc", last_ttc, Optional(NON_NEGATIVE))
+        self.escape_ttc, self.last_ttc = escape_ttc, last_ttc
+        self.beside = RulePolicy(lanes_count, ttc, front_gap=0.0, rear_gap=0.0)  # the gaps of a swerve
         self.rule = (TTCShield if shield else RulePolicy)(lanes_count, ttc, front_gap, rear_gap)
         self.planner = None if change_ttc is None else RulePolicy(lanes_count, change_ttc, front_gap, rear_gap)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         """The meta-action indices ``[...]`` (``torch.long``) for observations ``[..., 7 V]``."""
         if self.constant is None:
-            return RulePolicy.forward(self.rule, observation)
-        action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
-        if self.planner is not None:
-            action = self.change_early(observation, action)
-        return self.rule(observation, action) if self.shield else action.to(observation.device)
+            action = RulePolicy.forward(self.rule, observation)
+        else:
+            action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
+            if self.planner is not None:
+                action = self.change_early(observation, action)
+            action = self.rule(observation, action) if self.shield else action.to(observation.device)
+        return action if self.last_ttc is None else self.swerve(observation, action)
+
+    def swerve(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
+        """``action``, or where the time to collision ahead is under ``last_ttc`` and ``action`` keeps the lane,
+        a change to an adjacent lane free ahead at ``ttc`` with no vehicle beside the ego (``first`` first)."""
+        vehicles, _, centre = self.beside.locate(observation.reshape(-1, observation.shape[-1]))
+        last = self.beside.time_to_collision(vehicles, centre) < self.last_ttc
+        sides = [(self.beside.lane_clear(vehicles, centre, -1), LANE_LEFT)]
+        sides.append((self.beside.lane_clear(vehicles, centre, +1), LANE_RIGHT))
+        (one_clear, one), (other_clear, other) = sides[::-1] if self.first == "right" else sides
+        kept = action.reshape(-1).to(last.device)
+        keeps = (kept != LANE_LEFT) & (kept != LANE_RIGHT)
+        change = torch.where(one_clear, one, torch.where(other_clear, other, kept))
+        return torch.where(last & keeps, change, kept).reshape(action.shape)
 
     def change_early(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``action`` where the planner (the rule at ``change_ttc``) sees no danger, else a clear adjacent lane
@@ -127,5 +150,5 @@ class Teacher(nn.Module):
         return passable & (planner.time_to_collision(vehicles, centre) < self.escape_ttc)
 
     def extra_repr(self) -> str:
-        keys = ("constant", "shield", "change_ttc", "first", "escape_ttc")
+        keys = ("constant", "shield", "change_ttc", "first", "escape_ttc", "last_ttc")
         return ", ".join(f"{key}={getattr(self, key)}" for key in keys)
