@@ -77,3 +77,34 @@ def test_the_charged_preset_is_driver_scratch_with_the_measured_charge():
         "env.config.lane_change_reward",
     }
     assert charged["variant"]["transforms"] == {}  # no shield, no teacher: the charge is in the env
+
+
+def test_the_swerve_preset_is_the_headline_command_line():
+    measured = [
+        "+experiment=driver_kickstart_dagger",
+        "env.charge_lane_changes=true",
+        "env.config.lane_change_reward=-0.2",
+        "ppo.total_frames=600000",
+        "ppo.lr_schedule=cosine",
+        "variant.agent.kl_hold_frames=200000",
+        "variant.agent.kl_decay_frames=100000",
+        "variant.agent.kl_floor=5",
+        "variant.agent.kl_floor_scope=all",
+        "variant.agent.teacher.last_ttc=1.5",
+        "checkpoint.keep_frames=[400000]",
+    ]
+    swerve = plain(compose_cfg("+experiment=driver_kickstart_swerve"))
+    assert swerve == plain(compose_cfg(*measured))
+    dagger = flat(plain(compose_cfg("+experiment=driver_kickstart_dagger")))
+    differs = {key for key, value in flat(swerve).items() if dagger.get(key) != value}
+    assert differs == {
+        "env.charge_lane_changes",
+        "env.config.lane_change_reward",
+        "ppo.total_frames",
+        "ppo.lr_schedule",
+        "variant.agent.kl_hold_frames",
+        "variant.agent.kl_decay_frames",
+        "variant.agent.kl_floor",
+        "variant.agent.teacher.last_ttc",
+        "checkpoint.keep_frames",
+    }
