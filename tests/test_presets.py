@@ -1,6 +1,6 @@
 """The experiment presets: what +experiment=driver changes against Table 1 is what the README's table says, and
-+experiment=driver_kickstart, driver_kickstart_early, driver_kickstart_dagger, driver_scratch and
-driver_scratch_charged are the command lines that docs/safety/driver.md measured."""
++experiment=driver_kickstart, driver_kickstart_early, driver_kickstart_dagger, driver_kickstart_swerve,
+driver_scratch and driver_scratch_charged are the command lines that docs/safety/driver.md measured."""
 
 from __future__ import annotations
 
