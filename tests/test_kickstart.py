@@ -13,9 +13,11 @@ from conftest import FAST, TINY_ENVPOOL, TINY_PPO, assert_one_line_error, compos
 from omegaconf import OmegaConf
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
+from test_teacher import BEHIND_LEFT, BEHIND_RIGHT, FAR_SLOW, IMMINENT, LANES, observation
 
 import safedrive.training.trainer
 from safedrive.agents.kickstart import KickstartAgent
+from safedrive.config.errors import ConfigError
 from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
 from safedrive.training.checkpoint import load_checkpoint
@@ -90,6 +92,49 @@ def test_the_floor_scope_weights_the_lane_changes_by_hand():
     torch.testing.assert_close(agent.teacher_loss(batch, 0.25), expected)
     torch.testing.assert_close(agent.teacher_loss(batch, 1.0), sum(each) / 4)  # every state counts 1
     torch.testing.assert_close(agent.teacher_loss(batch), sum(each) / 4)
+
+
+def test_the_swerve_weight_by_hand():
+    """Three states of a swerving teacher (last_ttc 1 s): its swerve to LANE_LEFT, the shield's own LANE_LEFT on
+    a clear lane, and SLOWER behind a far car that the policy also proposes; the swerve counts 4, and with a
+    lane-change floor scope the SLOWER state counts 0.25 as well."""
+    teacher = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, last_ttc=1.0)
+    states = torch.stack(
+        [
+            observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT),
+            observation(IMMINENT),
+            observation(FAR_SLOW, BEHIND_LEFT, BEHIND_RIGHT),
+        ]
+    )
+    logits = torch.tensor([[0.0, 1, 0, 0, 2], [1.0, 0, 0, 0, 0], [0.0, 0, 1, 0, 3]])
+    taught = teacher(states)
+    assert taught.tolist() == [0, 0, 4]
+    batch = TensorDict({"observation": states, "teacher_action": taught}, batch_size=[3])
+    each = [torch.logsumexp(row, 0) - row[action] for row, action in zip(logits, taught, strict=True)]
+    agent = KickstartAgent(teacher, 0, 1.0, 100, kl_floor=0.5, kl_floor_scope="lane_changes", swerve_weight=4.0)
+    agent.actor = FixedLogits()
+    agent.actor.module = [TensorDictModule(lambda obs: logits, in_keys=["observation"], out_keys=["logits"])]
+    torch.testing.assert_close(agent.teacher_loss(batch), (4 * each[0] + each[1] + each[2]) / 3)
+    torch.testing.assert_close(agent.teacher_loss(batch, 0.25), (4 * each[0] + each[1] + 0.25 * each[2]) / 3)
+    agent.swerve_weight = 1.0
+    torch.testing.assert_close(agent.teacher_loss(batch), sum(each) / 3)
+    # the logged counts: one swerve, which the policy (its most likely action SLOWER) does not make
+    assert agent.swerves(states, logits, taught) == {"kickstart/swerves": 1.0, "kickstart/swerves_agreed": 0.0}
+    assert KickstartAgent(Teacher(LANES), 0, 1.0, 100).swerves(states, logits, taught) == {}
+
+
+def test_a_swerve_weight_needs_a_swerving_teacher():
+    assert_one_line_error(
+        ["variant=kickstart", "variant.agent.swerve_weight=-1", "variant.agent.teacher.last_ttc=1.5"],
+        "variant.agent.swerve_weight=-1 is not allowed; variant.agent.swerve_weight must be",
+    )
+    assert_one_line_error(
+        ["variant=kickstart", "variant.agent.swerve_weight=20"],
+        "variant.agent: swerve_weight: it weights the teacher's swerves; give the teacher a last_ttc as well",
+    )
+    with pytest.raises(ConfigError, match="swerve_weight: it weights the teacher's swerves; give the teacher a"):
+        KickstartAgent(Teacher(3), 0, 1.0, 100, swerve_weight=20.0)
+    assert KickstartAgent(Teacher(3, last_ttc=1.5), 0, 1.0, 100, swerve_weight=20.0).swerve_weight == 20.0
 
 
 def test_balanced_class_weights_by_hand():

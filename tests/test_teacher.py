@@ -181,6 +181,24 @@ def test_the_last_moment_swerve_by_hand(others, last_ttc, expected):
     assert A["LANE_LEFT"] == plain(observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, lane=1)).item()
 
 
+def test_swerving_marks_where_the_swerve_changes_the_action_by_hand():
+    """A swerve (both sides within the gaps), the shield's own change (not a swerve), a far car, and the same
+    swerve state for a teacher without ``last_ttc``, in one batch."""
+    states = torch.stack(
+        [
+            observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, lane=1),
+            observation(IMMINENT, lane=1),
+            observation(FAR_SLOW, BEHIND_LEFT, BEHIND_RIGHT, lane=1),
+        ]
+    )
+    teacher = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, last_ttc=1.0)
+    assert teacher.swerving(states).tolist() == [True, False, False]
+    assert teacher(states).tolist() == [A["LANE_LEFT"], A["LANE_LEFT"], A["SLOWER"]]
+    assert teacher.planned(states).tolist() == [A["SLOWER"], A["LANE_LEFT"], A["SLOWER"]]
+    assert teacher.swerving(states.reshape(3, 1, 70)).shape == (3, 1)
+    assert not Teacher(LANES, constant="slower", shield=True, change_ttc=20.0).swerving(states).any()
+
+
 def test_a_bad_last_ttc_is_one_line():
     assert_one_line_error(
         ["variant=kickstart", "variant.agent.teacher.last_ttc=-1"], "variant.agent.teacher.last_ttc=-1 is not"

@@ -17,6 +17,7 @@ agent:
   aggregate: null            # DAgger: the teacher term on states drawn from the last this many visited; null: the batch's
   corrections: null          # a corrections.pt of safedrive.hindsight: its states and actions join the teacher term
   corrections_coeff: 1.0     # ... their cross-entropy's weight there
+  swerve_weight: 1.0         # the weight of the states where the teacher's last-moment swerve acts (needs last_ttc)
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield
     _target_: safedrive.policies.teacher.Teacher
     lanes_count: ${env.config.lanes_count}

@@ -27,6 +27,12 @@ cross-entropy toward those actions on as many states drawn from the corrections:
 improved by search (expert iteration, Anthony et al. 2017), and is logged on them (``kickstart/corrected``, the
 share of the corrections' states where its most likely action is the corrected one).
 
+With ``swerve_weight``, each state of the teacher term where the teacher's last-moment swerve (its ``last_ttc``)
+changes its action counts that many times (the warm start's too): those states are a few in 100,000, and they
+are the swerving teacher's whole gain. With a ``last_ttc``, every batch logs ``kickstart/swerves`` (its states
+where the teacher swerves) and ``kickstart/swerves_agreed`` (those of them where the policy's most likely action
+is the teacher's, before the update).
+
 Every batch logs ``kickstart/kl_weight``, ``kickstart/agreement`` (the share of the batch's states where the
 policy's most likely action is the teacher's, before the update), ``kickstart/teacher_share`` (the share of its
 executed actions that are the teacher's: 1 in the warm start), ``kickstart/warm`` and ``loss/teacher`` (the
@@ -109,6 +115,8 @@ class KickstartAgent(PPOAgent):
         corrections: a ``corrections.pt`` file written by ``safedrive.hindsight``, whose states and corrected
             actions join every teacher term; ``None``: none.
         corrections_coeff: the corrections' cross-entropy's weight within the teacher term, >= 0.
+        swerve_weight: the weight, >= 0, of each teacher-term state where the teacher's last-moment swerve changes
+            its action (the others count 1); other than 1, it needs the teacher's ``last_ttc``.
     """
 
     def __init__(
@@ -124,6 +132,7 @@ class KickstartAgent(PPOAgent):
         kl_floor_scope: str = "all",
         corrections: str | None = None,
         corrections_coeff: float = 1.0,
+        swerve_weight: float = 1.0,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
@@ -142,6 +151,10 @@ class KickstartAgent(PPOAgent):
         check("corrections_coeff", corrections_coeff, NON_NEGATIVE)
         self.fixes = None if corrections is None else load_corrections(Path(corrections))
         self.corrections_coeff, self.corrections = float(corrections_coeff), None
+        check("swerve_weight", swerve_weight, NON_NEGATIVE)
+        if swerve_weight != 1.0 and getattr(teacher, "last_ttc", None) is None:
+            raise ConfigError("swerve_weight: it weights the teacher's swerves; give the teacher a last_ttc as well")
+        self.swerve_weight = float(swerve_weight)
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames, self.kl_hold_frames = float(kl_coeff), kl_decay_frames, kl_hold_frames
         self.frames = 0  # collected and trained on so far
@@ -196,12 +209,26 @@ class KickstartAgent(PPOAgent):
             batch = self.aggregate.sample(batch.shape[0])
         logits = policy_logits(self.actor, batch)
         target = batch["teacher_action"]
-        if outside is None:
+        weights = self.state_weights(batch["observation"], target, logits.detach().argmax(-1), outside)
+        if weights is None:
             return nn.functional.cross_entropy(logits, target, weight=self.class_weights)
         each = nn.functional.cross_entropy(logits, target, weight=self.class_weights, reduction="none")
         total = self.class_weights[target].sum() if self.class_weights is not None else target.new_tensor(len(target))
-        changes = lane_change(target) | lane_change(logits.detach().argmax(-1))
-        return (each * torch.where(changes, 1.0, outside)).sum() / total
+        return (each * weights).sum() / total
+
+    def state_weights(
+        self, observation: torch.Tensor, target: torch.Tensor, proposed: torch.Tensor, outside: float | None
+    ) -> torch.Tensor | None:
+        """Each state's weight in the teacher term, beyond the class weights: ``outside`` off the floor's scope
+        (where neither ``target`` nor the policy's ``proposed`` action changes lanes), times ``swerve_weight``
+        where the teacher swerves; ``None`` where every state counts 1."""
+        weights = None
+        if outside is not None:
+            weights = torch.where(lane_change(target) | lane_change(proposed), 1.0, outside)
+        if self.swerve_weight != 1.0:
+            swerves = torch.where(self.teacher.swerving(observation), self.swerve_weight, 1.0)
+            weights = swerves if weights is None else weights * swerves
+        return weights
 
     def set_class_weights(self, teacher_action: torch.Tensor, n_actions: int) -> None:
         """With ``balance``: per action, the batch's size over (the actions it holds x that action's count); each
@@ -223,6 +250,7 @@ class KickstartAgent(PPOAgent):
             agreement = (logits.argmax(-1) == teacher_action).float().mean()
             driven = (data["action"].reshape(-1) == teacher_action).float().mean()
             corrected = {} if self.corrections is None else {"kickstart/corrected": self.corrected()}
+            swerves = self.swerves(data["observation"].reshape(logits.shape[0], -1), logits, teacher_action)
         weight, warm = self.kl_weight(self.frames), self.warm
         outside = self.kl_weight(self.frames, floored=False)
         share = None if outside == weight else outside / weight  # the outside states' weight, relative
@@ -247,7 +275,17 @@ class KickstartAgent(PPOAgent):
             "kickstart/teacher_share": float(driven),
             "kickstart/warm": float(warm),
             **corrected,
+            **swerves,
         }
+
+    def swerves(self, observation: torch.Tensor, logits: torch.Tensor, teacher_action: torch.Tensor) -> dict:
+        """With the teacher's ``last_ttc``: how many of the batch's states the teacher swerves on, and on how many
+        of those the policy's most likely action is the teacher's; without: nothing."""
+        if getattr(self.teacher, "last_ttc", None) is None:
+            return {}
+        swerving = self.teacher.swerving(observation)
+        agreed = swerving & (logits.argmax(-1) == teacher_action)
+        return {"kickstart/swerves": float(swerving.sum()), "kickstart/swerves_agreed": float(agreed.sum())}
 
     def corrected(self) -> float:
         """The share of the corrections' states where the policy's most likely action is the corrected one."""

@@ -37,6 +37,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         kl_floor_scope: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         corrections: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         corrections_coeff: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        swerve_weight: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
     def __init__(
@@ -56,6 +57,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         kl_floor_scope: str = "all",
         corrections: str | None = None,
         corrections_coeff: float = 1.0,
+        swerve_weight: float = 1.0,
     ) -> None:
         KickstartAgent.__init__(
             self,
@@ -70,5 +72,6 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
             kl_floor_scope,
             corrections,
             corrections_coeff,
+            swerve_weight,
         )
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

@@ -3,8 +3,8 @@
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
 before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``, a kickstart
-agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor`` and ``corrections``, ``env.charge_lane_changes`` and
-``seed_blocks`` trained without them.
+agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor``, ``corrections`` and ``swerve_weight``,
+``env.charge_lane_changes`` and ``seed_blocks`` trained without them.
 :func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
 so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
 
@@ -50,7 +50,7 @@ OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 
 # Keys added later with a default that is how every run before them trained: the attention's closing-rate
 # feature (off), the kickstart agents' aggregated dataset (none), teacher-term hold (0 frames), floor (0, on all
-# states) and hindsight corrections (none), and the lane-change charge (off).
+# states), hindsight corrections (none) and swerve weight (1), and the lane-change charge (off).
 OLD_MODEL_CLOSING = {"closing": False}
 OLD_KICKSTART = {
     "aggregate": None,
@@ -59,6 +59,7 @@ OLD_KICKSTART = {
     "kl_floor_scope": "all",
     "corrections": None,
     "corrections_coeff": 1.0,
+    "swerve_weight": 1.0,
 }
 OLD_ENV = {"charge_lane_changes": False}
 OLD_TOP = {"seed_blocks": False}  # the training envs seeded with seed + frames

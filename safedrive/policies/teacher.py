@@ -102,14 +102,25 @@ class Teacher(nn.Module):
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         """The meta-action indices ``[...]`` (``torch.long``) for observations ``[..., 7 V]``."""
-        if self.constant is None:
-            action = RulePolicy.forward(self.rule, observation)
-        else:
-            action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
-            if self.planner is not None:
-                action = self.change_early(observation, action)
-            action = self.rule(observation, action) if self.shield else action.to(observation.device)
+        action = self.planned(observation)
         return action if self.last_ttc is None else self.swerve(observation, action)
+
+    def planned(self, observation: torch.Tensor) -> torch.Tensor:
+        """The action before the last-moment swerve: the rule's, or the constant's (changed early, shielded)."""
+        if self.constant is None:
+            return RulePolicy.forward(self.rule, observation)
+        action = torch.full(observation.shape[:-1], META_ACTIONS[self.constant], dtype=torch.long)
+        if self.planner is not None:
+            action = self.change_early(observation, action)
+        return self.rule(observation, action) if self.shield else action.to(observation.device)
+
+    def swerving(self, observation: torch.Tensor) -> torch.Tensor:
+        """``[...]`` (``torch.bool``): where the last-moment swerve (``last_ttc``) changes the action; nowhere
+        without it."""
+        action = self.planned(observation)
+        if self.last_ttc is None:
+            return torch.zeros(action.shape, dtype=torch.bool, device=action.device)
+        return self.swerve(observation, action) != action
 
     def swerve(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``action``, or where the time to collision ahead is under ``last_ttc`` and ``action`` keeps the lane,
