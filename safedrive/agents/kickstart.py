@@ -28,7 +28,7 @@ improved by search (expert iteration, Anthony et al. 2017), and is logged on the
 share of the corrections' states where its most likely action is the corrected one).
 
 With ``swerve_weight``, each state of the teacher term where the teacher's last-moment swerve (its ``last_ttc``)
-changes its action counts that many times (the warm start's too): those states are a few in 100,000, and they
+changes its action counts that many times (the warm start's too): those states are 5 to 7 in 10,000, and they
 are the swerving teacher's whole gain. With a ``last_ttc``, every batch logs ``kickstart/swerves`` (its states
 where the teacher swerves) and ``kickstart/swerves_agreed`` (those of them where the policy's most likely action
 is the teacher's, before the update).

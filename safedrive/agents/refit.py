@@ -6,8 +6,8 @@ those actions, for ``epochs`` shuffled passes in minibatches, Adam at ``lr``, ea
 last-moment swerve (``teacher.last_ttc``) changes its action counting ``swerve_weight`` times. No env runs and no
 PPO term pulls against it; the critic is not touched, nor the observation statistics.
 
-The swerves are a few states in 100,000: in training, with the floor of the teacher term and PPO's own loss, a
-student agrees with its teacher on 99.4% of its states and on a third of those swerves at most. A pass with them
+The swerves are 5 to 7 states in 10,000: in training, with the floor of the teacher term and PPO's own loss, a
+student agrees with its teacher on 99.4% of its states and on 10% to 38% of the swerves. A pass with them
 weighted teaches them, at the price of more lane changes where the teacher keeps its lane
 (docs/safety/driver.md#a-weight-on-the-swerves). :func:`fit` measures both.
 """
