@@ -57,8 +57,9 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     return args
 
 
-def prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Any, Any]:
-    """The run's checkpoint, its actor and its teacher; a run that cannot be refitted is a one-line error."""
+def prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Any, Any, tuple[torch.Tensor, torch.Tensor]]:
+    """The run's checkpoint, its actor, its teacher and its dataset; a run that cannot be refitted is a one-line
+    error."""
     if not (args.run / CHECKPOINT).is_file() or not (args.run / "config.yaml").is_file():
         raise ConfigError(f"run={str(args.run)!r}: no {CHECKPOINT} and config.yaml there")
     state = load_checkpoint(args.run / CHECKPOINT)
@@ -67,19 +68,18 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Any, Any]:
     if teacher_node is None:
         raise ConfigError(f"run={str(args.run)!r}: its variant has no teacher (variant.agent.teacher)")
     try:
-        aggregated(state)
+        dataset = aggregated(state)
     except ConfigError as error:
         raise ConfigError(f"run={str(args.run)!r}: {error}") from None
     teacher = instantiate(teacher_node)
     if args.swerve_weight != 1 and teacher.last_ttc is None:
         raise ConfigError(f"--swerve-weight={args.swerve_weight}: the run's teacher has no last_ttc (no swerves)")
-    return state, load_actor(state, *policy_shape(state)), teacher
+    return state, load_actor(state, *policy_shape(state)), teacher, dataset
 
 
 def run(args: argparse.Namespace) -> dict[str, Any]:
-    state, actor, teacher = prepare(args)
+    state, actor, teacher, (observation, taught) = prepare(args)
     torch.set_num_threads(args.threads)
-    observation, taught = aggregated(state)
     settings = RefitSettings(args.swerve_weight, args.epochs, args.lr, args.minibatch, args.seed)
     steps = args.epochs * -(-len(taught) // args.minibatch)
     with tqdm(total=steps, unit="minibatch", desc=str(args.out), disable=args.no_progress) as progress:
