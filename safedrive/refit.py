@@ -27,7 +27,6 @@ from tqdm import tqdm
 
 from safedrive.agents.refit import RefitSettings, aggregated, refit
 from safedrive.config.errors import ConfigError, OneLineParser
-from safedrive.config.saved import upgrade
 from safedrive.policies.reference import load_actor, policy_shape
 from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 
@@ -63,8 +62,7 @@ def prepare(args: argparse.Namespace) -> tuple[dict[str, Any], Any, Any, tuple[t
     if not (args.run / CHECKPOINT).is_file() or not (args.run / "config.yaml").is_file():
         raise ConfigError(f"run={str(args.run)!r}: no {CHECKPOINT} and config.yaml there")
     state = load_checkpoint(args.run / CHECKPOINT)
-    config = upgrade(state["config"])
-    teacher_node = config.get("variant", {}).get("agent", {}).get("teacher")
+    teacher_node = state["config"].get("variant", {}).get("agent", {}).get("teacher")  # upgraded on load
     if teacher_node is None:
         raise ConfigError(f"run={str(args.run)!r}: its variant has no teacher (variant.agent.teacher)")
     try:
