@@ -136,3 +136,4 @@ def test_a_dataset_and_swerves_are_needed(dagger_run, tmp_path, capsys):
     assert info.value.code == 2 and "--swerve-weight=100.0: the run's teacher has no last_ttc" in err, err
     record = refit_main([str(run), str(tmp_path / "out"), "--swerve-weight", "1", "--no-progress"])
     assert record["before"]["swerves"] == 0 and (tmp_path / "out" / "checkpoint.pt").is_file()
+    assert (len(record["epochs"]), record["lr"]) == (3, 3e-5)  # the defaults: three epochs at 3e-5

@@ -32,11 +32,15 @@ CHUNK = 20000  # states per forward pass when measuring
 @dataclass(frozen=True)
 class RefitSettings:
     """The pass: the swerve states' weight (>= 0), the passes over the dataset, Adam's rate, the minibatch size
-    and the seed of the shuffles."""
+    and the seed of the shuffles.
+
+    Three epochs at 3e-5 were chosen over one at 1e-4 on held-out evaluation episodes (eval seeds 777 and 2024):
+    closer to the teacher over five students, and less spread between them
+    (docs/safety/driver.md#a-slower-pass-chosen-on-held-out-episodes)."""
 
     swerve_weight: float = 100.0
-    epochs: int = 1
-    lr: float = 1e-4
+    epochs: int = 3
+    lr: float = 3e-5
     minibatch: int = 256
     seed: int = 0
 
