@@ -4,6 +4,7 @@ step on real EnvPool, the counts by hand, the files the command writes, and its 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import envpool
 import numpy as np
@@ -18,6 +19,8 @@ from safedrive.hindsight import CORRECTIONS, OUT, main, setup
 DAGGER = ["+experiment=driver_kickstart_dagger"]  # its teacher: constant SLOWER, lane changes at TTC 20, the shield
 CRASHING = 1_000_000_017  # a seed whose first episode the teacher crashes, on step 56
 SLOWER, LANE_RIGHT = META_ACTIONS["slower"], META_ACTIONS["right"]
+STUDENT = Path(__file__).parents[1] / "docs/safety/driver/refit/slow/policies/seed1"  # a committed refitted student
+STUDENT_CRASH = 1_500_000_003  # a seed whose first episode it crashes, on step 39, after its own LANE_RIGHT
 
 
 @pytest.fixture(scope="module")
@@ -97,6 +100,8 @@ def test_the_command_writes_the_corrections(tmp_path, capsys):
         (["--episodes", "0"], "--episodes=0 is not allowed; --episodes must be >= 1"),
         (["--lookback", "0"], "--lookback=0 is not allowed; --lookback must be >= 1"),
         (["--seed", str(2**31 - 1)], f"--seed={2**31 - 1} is not allowed; --seed + --episodes must be < 2**31"),
+        (["--policy", str(STUDENT), "variant=soft"], "drives on its own run's config; give no overrides with it"),
+        (["--policy", "docs"], "--policy='docs' is not allowed; it must be a directory with a checkpoint.pt"),
     ],
 )
 def test_bad_flags_are_one_line(tmp_path, capsys, argv, message):
@@ -113,3 +118,29 @@ def test_a_variant_without_a_teacher_is_one_line_and_writes_nothing(tmp_path, ca
     err = capsys.readouterr().err.strip()
     assert err == "error: variant=soft has no teacher; give a variant with variant.agent.teacher"
     assert not (tmp_path / "out").exists()
+
+
+def test_a_trained_policy_drives_and_is_corrected_step_by_step(tmp_path):
+    """``--policy``: the student drives, crashes, and drives again after the changed action, which the search
+    finds on the last step (LANE_LEFT in place of its LANE_RIGHT) and which keeps it clear 5 steps past the
+    crash; the student's other actions there do not."""
+    record = main([str(tmp_path), "--policy", str(STUDENT), "--episodes", "1", "--seed", str(STUDENT_CRASH)])
+    assert record["policy"] == str(STUDENT) and record["crashes"] == 1 and record["corrected_within"][1] == 1
+    found = record["crash_list"][0]
+    assert {"step": 39, "back": 1, "action": META_ACTIONS["left"], "policy_action": LANE_RIGHT}.items() <= found.items()
+    student, kwargs = setup([], STUDENT)
+    actions, _, crash = drive(kwargs, STUDENT_CRASH, student)
+    assert crash == len(actions) == 39 and actions[38] == LANE_RIGHT
+
+    def crashes_after(last: int) -> bool:
+        episode = Episode(kwargs, STUDENT_CRASH)
+        for action in [*actions[:38], last]:
+            episode.step(action)
+        while not episode.crashed and not episode.over and episode.steps < 44:
+            episode.step(int(student(episode.observation)))
+        return episode.crashed
+
+    assert not crashes_after(META_ACTIONS["left"])
+    assert crashes_after(LANE_RIGHT)
+    saved = torch.load(tmp_path / CORRECTIONS, weights_only=True)
+    assert saved["action"].tolist() == [META_ACTIONS["left"]] and saved["teacher_action"].tolist() == [LANE_RIGHT]

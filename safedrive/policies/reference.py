@@ -12,11 +12,11 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
-from safedrive.agents.models import make_actor, model_keys
+from safedrive.agents.models import make_actor, model_keys, policy_logits
 from safedrive.config.errors import ConfigError
 from safedrive.envs.highway import N_ACTIONS
 from safedrive.training.checkpoint import load_checkpoint
@@ -52,6 +52,18 @@ class TrainedPolicy:
     def __call__(self, td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             return self.actor(td)
+
+
+class GreedyPolicy:
+    """A trained actor's most likely meta-action on one flat observation (a 0-d tensor), for the one-env replays
+    of :mod:`safedrive.analysis.hindsight`; picklable."""
+
+    def __init__(self, actor: torch.nn.Module) -> None:
+        self.actor = actor
+
+    def __call__(self, observation: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return policy_logits(self.actor, TensorDict({"observation": observation[None]}, [1])).argmax(-1)[0]
 
 
 def load_policy(checkpoint: Path) -> TrainedPolicy:
