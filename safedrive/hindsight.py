@@ -47,7 +47,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("out", type=Path, help="the folder for corrections.pt and hindsight.json")
     parser.add_argument("overrides", nargs="*", help="config overrides naming a variant with a teacher")
     parser.add_argument("--policy", type=Path, help="a run or policy directory whose trained policy drives")
-    parser.add_argument("--episodes", type=int, default=1000, help="episodes of the teacher (default 1000)")
+    parser.add_argument("--episodes", type=int, default=1000, help="episodes of the driver (default 1000)")
     parser.add_argument("--seed", type=int, default=FIRST_SEED, help=f"episode i's seed is seed + i ({FIRST_SEED})")
     parser.add_argument("--lookback", type=int, default=6, help="steps before each crash to search (default 6)")
     parser.add_argument("--horizon", type=int, default=5, help="steps after the crash step to stay clear (default 5)")

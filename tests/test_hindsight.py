@@ -23,6 +23,17 @@ STUDENT = Path(__file__).parents[1] / "docs/safety/driver/refit/slow/policies/se
 STUDENT_CRASH = 1_500_000_003  # a seed whose first episode it crashes, on step 39, after its own LANE_RIGHT
 
 
+def changed_then_driven(kwargs, seed: int, actions: list[int], driver, steps: int) -> Episode:
+    """Replays ``actions`` (the last one the changed action) on a fresh pool, then lets ``driver`` drive to step
+    ``steps``, the episode's end or a crash; by hand, beside the search's own ``clear_after``."""
+    episode = Episode(kwargs, seed)
+    for action in actions:
+        episode.step(action)
+    while not episode.crashed and not episode.over and episode.steps < steps:
+        episode.step(int(driver(episode.observation)))
+    return episode
+
+
 @pytest.fixture(scope="module")
 def teacher_env():
     with torch.no_grad():
@@ -52,12 +63,7 @@ def test_a_crash_and_its_correction_step_by_step(teacher_env):
     assert actions[55] == SLOWER
 
     def after(last: int, steps: int) -> Episode:
-        episode = Episode(kwargs, CRASHING)
-        for action in [*actions[:55], last]:
-            episode.step(action)
-        while not episode.crashed and not episode.over and episode.steps < steps:
-            episode.step(int(teacher(episode.observation)))
-        return episode
+        return changed_then_driven(kwargs, CRASHING, [*actions[:55], last], teacher, steps)
 
     # the correction: clear for 5 steps past the crash step, the teacher driving again
     corrected = after(LANE_RIGHT, 61)
@@ -133,12 +139,7 @@ def test_a_trained_policy_drives_and_is_corrected_step_by_step(tmp_path):
     assert crash == len(actions) == 39 and actions[38] == LANE_RIGHT
 
     def crashes_after(last: int) -> bool:
-        episode = Episode(kwargs, STUDENT_CRASH)
-        for action in [*actions[:38], last]:
-            episode.step(action)
-        while not episode.crashed and not episode.over and episode.steps < 44:
-            episode.step(int(student(episode.observation)))
-        return episode.crashed
+        return changed_then_driven(kwargs, STUDENT_CRASH, [*actions[:38], last], student, 44).crashed
 
     assert not crashes_after(META_ACTIONS["left"])
     assert crashes_after(LANE_RIGHT)
