@@ -1,0 +1,61 @@
+"""At every danger state of a driver's recorded episodes (drive.py's OUT.pt), which of the 5 meta-actions keep
+the ego clear for HORIZON steps, the same policy driving after: each alternative replayed from the pool's seed,
+the policy's own from its episode.
+
+    python label.py POLICY STATES.pt OUT.pt --workers 2 --horizon 8
+"""
+
+import argparse
+import time
+from functools import partial
+from multiprocessing import get_context
+
+import torch
+from common import danger, setup
+
+from safedrive.analysis import hindsight
+from safedrive.envs.highway import N_ACTIONS
+
+
+def work(episode: dict, run: str, horizon: int) -> dict:
+    policy, teacher, kwargs = setup(run)
+    actions = episode["actions"].long().tolist()
+    rows = []
+    with torch.no_grad():
+        for t in torch.nonzero(danger(teacher, episode["obs"].float())).flatten().tolist():
+            until = t + 1 + horizon
+            clear = []
+            for action in range(N_ACTIONS):
+                if action == actions[t]:
+                    clear.append(episode["crash"] is None or episode["crash"] > until)
+                else:
+                    changed = [*actions[:t], action]
+                    clear.append(bool(hindsight.clear_after(kwargs, episode["seed"], changed, policy, until)))
+            rows.append((t, clear))
+    return {"seed": episode["seed"], "rows": rows}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policy")
+    parser.add_argument("states")
+    parser.add_argument("out")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--horizon", type=int, default=8)
+    args = parser.parse_args()
+    episodes = torch.load(args.states)
+    start, got = time.monotonic(), []
+    with get_context("spawn").Pool(args.workers) as pool:
+        job = partial(work, run=args.policy, horizon=args.horizon)
+        for i, row in enumerate(pool.imap(job, episodes, chunksize=8), 1):
+            got.append(row)
+            if i % 250 == 0:
+                spent = time.monotonic() - start
+                eta = spent / i * (len(episodes) - i) / 60
+                print(f"{i}/{len(episodes)} episodes, {spent / 60:.1f} min, ETA {eta:.1f} min", flush=True)
+    torch.save(got, args.out)
+    print(args.out, sum(len(g["rows"]) for g in got), "danger states")
+
+
+if __name__ == "__main__":
+    main()
