@@ -17,14 +17,13 @@ import shutil
 from pathlib import Path
 
 import torch
-from common import danger, feats, setup
+from common import danger, gated, load_gate, setup
 from tensordict import TensorDict
 from torch import nn
 
 from safedrive.agents.models import policy_logits
 from safedrive.agents.refit import fit
-from safedrive.policies.reference import load_actor, policy_shape
-from safedrive.training.checkpoint import load_checkpoint, save_checkpoint
+from safedrive.training.checkpoint import save_checkpoint
 
 
 def targets(
@@ -44,14 +43,9 @@ def targets(
                 if flags.any() and not flags[taught[i]]:
                     allowed[i], taught_here[i] = flags, True
         return allowed, taught_here
-    gate = torch.load(args.gate, weights_only=False)
     where = danger(teacher, obs)
-    with torch.no_grad():
-        p = gate["net"]((feats(obs[where]) - gate["mu"]) / gate["sd"]).sigmoid()
-    best, lab = p.argmax(-1), taught[where]
-    gain = p.gather(1, best[:, None]).squeeze(1) - p.gather(1, lab[:, None]).squeeze(1)
-    swap = (best != lab) & (gain > args.delta)
-    allowed[where] = nn.functional.one_hot(torch.where(swap, best, lab), 5).bool()
+    action, swap = gated(load_gate(args.gate), teacher, obs[where], taught[where], args.delta)
+    allowed[where] = nn.functional.one_hot(action, 5).bool()
     taught_here[where] = swap
     return allowed, taught_here
 
@@ -67,9 +61,8 @@ def main() -> None:
     parser.add_argument("--delta", type=float, default=0.4)
     parser.add_argument("--weight", type=float, default=10.0)
     args = parser.parse_args()
-    _, teacher, _ = setup(args.policy)
-    state = load_checkpoint(Path(args.policy) / "checkpoint.pt")
-    actor = load_actor(state, *policy_shape(state))
+    loaded = setup(args.policy)
+    state, actor, teacher = loaded.state, loaded.actor, loaded.teacher
     episodes = torch.load(args.states)
     obs = torch.cat([e["obs"] for e in episodes]).float()
     taught = torch.cat([teacher(chunk) for chunk in obs.split(20000)])

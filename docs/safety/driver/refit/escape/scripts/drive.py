@@ -13,7 +13,7 @@ from functools import partial
 from multiprocessing import get_context
 
 import torch
-from common import danger, feats, setup
+from common import gated, load_gate, setup
 
 from safedrive.analysis import hindsight
 
@@ -21,22 +21,19 @@ _GATE: dict = {}
 
 
 def work(seed: int, run: str, gate: str | None, delta: float, states: bool) -> dict:
-    policy, teacher, kwargs = setup(run)
-    drive = policy
+    loaded = setup(run)
+    drive, teacher = loaded.policy, loaded.teacher
     if gate is not None:
-        net = _GATE.setdefault(gate, torch.load(gate, weights_only=False))
+        if gate not in _GATE:
+            _GATE[gate] = load_gate(gate)
+        net = _GATE[gate]
 
         def drive(obs: torch.Tensor) -> int:
-            action = policy(obs)
-            if bool(danger(teacher, obs[None])[0]):
-                p = net["net"]((feats(obs[None]) - net["mu"]) / net["sd"])[0].sigmoid()
-                best = int(p.argmax())
-                if best != action and p[best] - p[action] > delta:
-                    return best
-            return action
+            action = loaded.policy(obs).reshape(1)
+            return int(gated(net, teacher, obs[None], action, delta)[0][0])
 
     with torch.no_grad():
-        actions, observations, crash = hindsight.drive(kwargs, seed, drive)
+        actions, observations, crash = hindsight.drive(loaded.kwargs, seed, drive)
         out = {"seed": seed, "crash": crash, "steps": len(actions)}
         if states:
             obs = torch.stack(observations)

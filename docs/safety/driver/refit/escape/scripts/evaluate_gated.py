@@ -7,34 +7,30 @@ the escape network's most likely clear action where that beats the policy's by m
 
 import argparse
 import json
-from pathlib import Path
 
 import torch
-from common import danger, feats, setup
+from common import gated, load_gate, setup
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 from torch import nn
 
 from safedrive.agents.models import policy_logits
 from safedrive.analysis.evaluation import EvalSetup, measure
-from safedrive.policies.reference import load_actor, policy_shape
-from safedrive.training.checkpoint import load_checkpoint
 
 
 class Gated(nn.Module):
-    def __init__(self, actor, teacher, gate: dict, delta: float) -> None:
+    """The policy's greedy actions on a batch of flat observations, through the gate's rule; counts the swaps."""
+
+    def __init__(self, actor: nn.Module, teacher: nn.Module, gate: dict, delta: float) -> None:
         super().__init__()
-        self.actor, self.teacher, self.gate, self.delta = actor, teacher, gate, delta
+        self.actor, self.teacher, self.gate, self.delta, self.swaps = actor, teacher, gate, delta, 0
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         flat = observation.reshape(-1, observation.shape[-1])
         action = policy_logits(self.actor, TensorDict({"observation": flat}, [flat.shape[0]])).argmax(-1)
-        p = self.gate["net"]((feats(flat) - self.gate["mu"]) / self.gate["sd"]).sigmoid()
-        best = p.argmax(-1)
-        gain = p.gather(1, best[:, None]).squeeze(1) - p.gather(1, action[:, None]).squeeze(1)
-        swap = danger(self.teacher, flat) & (best != action) & (gain > self.delta)
+        action, swap = gated(self.gate, self.teacher, flat, action, self.delta)
         self.swaps += int(swap.sum())
-        return torch.where(swap, best, action).reshape(observation.shape[:-1])
+        return action.reshape(observation.shape[:-1])
 
 
 def main() -> None:
@@ -46,21 +42,18 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--delta", type=float, default=0.4)
     args = parser.parse_args()
-    _, teacher, _ = setup(args.policy)
-    state = load_checkpoint(Path(args.policy) / "checkpoint.pt")
-    actor = load_actor(state, *policy_shape(state))
-    gated = Gated(actor, teacher, torch.load(args.gate, weights_only=False), args.delta)
-    gated.swaps = 0
-    policy = TensorDictModule(gated, in_keys=["observation"], out_keys=["action"])
+    loaded = setup(args.policy)
+    gate = Gated(loaded.actor, loaded.teacher, load_gate(args.gate), args.delta)
+    policy = TensorDictModule(gate, in_keys=["observation"], out_keys=["action"])
     setup_args = EvalSetup(episodes=args.episodes, seed=args.seed)
     with torch.no_grad():
-        result = measure(state["config"]["env"], policy, setup_args, desc=args.policy)
-    result |= {"run": args.policy, "gate": args.gate, "delta": args.delta, "swapped_steps": gated.swaps}
+        result = measure(loaded.state["config"]["env"], policy, setup_args, desc=args.policy)
+    result |= {"run": args.policy, "gate": args.gate, "delta": args.delta, "swapped_steps": gate.swaps}
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)
     m = result["metrics"]
     means = [round(m[key]["mean"], 2) for key in ("env_return", "collisions_per_100km")]
-    print(args.out, *means, result["crashes"], "crashes,", gated.swaps, "swapped steps")
+    print(args.out, *means, result["crashes"], "crashes,", gate.swaps, "swapped steps")
 
 
 if __name__ == "__main__":

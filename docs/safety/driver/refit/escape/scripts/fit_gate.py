@@ -11,8 +11,9 @@ from common import feats
 from torch import nn
 
 
-def danger_rows(states: str, labels: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """The danger states' observations ``[N, 70]``, clear flags ``[N, 5]``, episode seeds and teacher labels."""
+def danger_rows(states: str, labels: str) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor, dict]:
+    """The danger states' observations ``[N, 70]``, clear flags ``[N, 5]``, episode seeds and teacher labels, and
+    whether each episode crashed (by seed)."""
     episodes = {row["seed"]: row for row in torch.load(states)}
     obs, clear, seeds, taught = [], [], [], []
     for labelled in torch.load(labels):
@@ -22,7 +23,8 @@ def danger_rows(states: str, labels: str) -> tuple[torch.Tensor, torch.Tensor, t
             clear.append(torch.tensor(flags))
             seeds.append(labelled["seed"])
             taught.append(int(episode["labels"][t]))
-    return torch.stack(obs), torch.stack(clear), torch.tensor(seeds), torch.tensor(taught)
+    crashed = {seed: row["crash"] is not None for seed, row in episodes.items()}
+    return torch.stack(obs), torch.stack(clear), torch.tensor(seeds), torch.tensor(taught), crashed
 
 
 def escape_net(width: int, out: int = 5) -> nn.Module:

@@ -18,7 +18,8 @@ from safedrive.envs.highway import N_ACTIONS
 
 
 def work(episode: dict, run: str, horizon: int) -> dict:
-    policy, teacher, kwargs = setup(run)
+    loaded = setup(run)
+    policy, teacher, kwargs = loaded.policy, loaded.teacher, loaded.kwargs
     actions = episode["actions"].long().tolist()
     rows = []
     with torch.no_grad():

@@ -7,6 +7,7 @@ that of its first deviation (clear for the horizon or not), else its own.
 """
 
 import json
+from pathlib import Path
 
 import torch
 from common import feats
@@ -42,7 +43,7 @@ def main() -> None:
     torch.set_num_threads(1)
     result = {}
     for states, labels in args.data:
-        obs, clear, seeds, taught = danger_rows(states, labels)
+        obs, clear, seeds, taught, crashed = danger_rows(states, labels)
         x = feats(obs)
         stuck = ~clear.gather(1, taught[:, None]).squeeze(1)
         aucs = {"teacher_crashes": auc(held_out(x, stuck[:, None], seeds)[:, 0], stuck)}
@@ -51,20 +52,19 @@ def main() -> None:
         for a, name in ((0, "LANE_LEFT"), (2, "LANE_RIGHT"), (3, "FASTER")):
             aucs[name] = auc(held_out(x[stuck], clear[stuck, a : a + 1], seeds[stuck])[:, 0], clear[stuck, a])
         p = held_out(x, clear, seeds)
-        result[states] = {
+        result[Path(states).stem] = {
             "danger_states": len(obs),
             "teacher_crashes": int(stuck.sum()),
             "escapes": int(escape.sum()),
             "auc": aucs,
-            "offline": offline(p, clear, taught, seeds, states),
+            "offline": offline(p, clear, taught, seeds, crashed),
         }
-        print(json.dumps(result[states]))
+        print(json.dumps(result[Path(states).stem]))
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)
 
 
-def offline(p: torch.Tensor, clear: torch.Tensor, taught: torch.Tensor, seeds: torch.Tensor, states: str) -> list:
-    crashed = {row["seed"]: row["crash"] is not None for row in torch.load(states)}
+def offline(p: torch.Tensor, clear: torch.Tensor, taught: torch.Tensor, seeds: torch.Tensor, crashed: dict) -> list:
     base, rows = sum(crashed.values()), []
     for delta in DELTAS:
         saved = added = fired = 0
