@@ -1,15 +1,22 @@
 """Shared by the escape probe's scripts: a policy directory loaded once (its checkpoint, actor, greedy policy,
-teacher and EnvPool keywords), the danger states, the escape network's features, and the gate's one rule."""
+teacher and EnvPool keywords), the danger states, the escape network's features, the gate's one rule, a pool of
+workers with progress, and an evaluation on safedrive.evaluate's episodes."""
 
+import json
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import torch
 from hydra.utils import instantiate
+from tensordict.nn import TensorDictModule
 from torch import nn
 
 from safedrive.agents.models import closing_rate
+from safedrive.analysis.evaluation import EvalSetup, measure
 from safedrive.envs.backends._envpool_config import envpool_kwargs
 from safedrive.policies.reference import GreedyPolicy, load_actor, policy_shape
 from safedrive.training.checkpoint import load_checkpoint
@@ -68,3 +75,34 @@ def gated(gate: dict[str, Any], teacher: nn.Module, obs: torch.Tensor, action: t
     gain = p.gather(1, best[:, None]).squeeze(1) - p.gather(1, action[:, None]).squeeze(1)
     swap = danger(teacher, obs) & (best != action) & (gain > delta)
     return torch.where(swap, best, action), swap
+
+
+def pooled(
+    job: Callable, items: list, workers: int, chunksize: int, every: int, note: Callable = lambda got: ""
+) -> list:
+    """``job`` on each of ``items`` in a spawned pool of ``workers``, in order; every ``every`` items a progress
+    line with ``note(the results so far)`` and an ETA."""
+    start, got = time.monotonic(), []
+    with get_context("spawn").Pool(workers) as pool:
+        for i, row in enumerate(pool.imap(job, items, chunksize=chunksize), 1):
+            got.append(row)
+            if i % every == 0:
+                spent = time.monotonic() - start
+                eta = spent / i * (len(items) - i) / 60
+                print(f"{i}/{len(items)} episodes, {note(got)}{spent / 60:.1f} min, ETA {eta:.1f} min", flush=True)
+    return got
+
+
+def evaluate(loaded: Loaded, policy: nn.Module, out: str, seed: int, episodes: int, extra: dict[str, Any]) -> None:
+    """``policy`` (flat observations to actions, counting its ``swaps``) on safedrive.evaluate's episodes of
+    ``loaded``'s env: its ``measure``, with ``extra`` and the swapped steps added, written to ``out`` as JSON."""
+    module = TensorDictModule(policy, in_keys=["observation"], out_keys=["action"])
+    with torch.no_grad():
+        result = measure(
+            loaded.state["config"]["env"], module, EvalSetup(episodes=episodes, seed=seed), desc=extra["run"]
+        )
+    result |= extra | {"swapped_steps": policy.swaps}
+    with open(out, "w") as f:
+        json.dump(result, f, indent=1)
+    means = [round(result["metrics"][key]["mean"], 2) for key in ("env_return", "collisions_per_100km")]
+    print(out, *means, result["crashes"], "crashes,", policy.swaps, "swapped steps")

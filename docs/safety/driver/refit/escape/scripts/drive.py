@@ -1,32 +1,40 @@
 """Drive a policy directory's greedy policy on fresh one-env EnvPool pools (episode i seeded FIRST + i), and
 record each episode's observations, teacher labels, actions and crash step (1-based; None: no crash). With
 --gate NET --delta D, at the danger states the escape network's most likely clear action replaces the policy's
-where its probability beats the policy's action's by more than D (the gated hybrid).
+where its probability beats the policy's action's by more than D (the gated hybrid). With --mixture HEADS, the
+greedy action of mixture.py's actor (the policy with fit_mixture.py's heads).
 
     python drive.py POLICY OUT.pt --first 1500000000 --episodes 3000 --workers 2
     python drive.py POLICY OUT.pt --first 1600000000 --episodes 1000 --gate gate.pt --delta 0.4 --no-states
 """
 
 import argparse
-import time
 from functools import partial
-from multiprocessing import get_context
 
 import torch
-from common import gated, load_gate, setup
+from common import gated, load_gate, pooled, setup
+from mixture import Mixture, load_heads
 
 from safedrive.analysis import hindsight
 
-_GATE: dict = {}
+_NETS: dict = {}
 
 
-def work(seed: int, run: str, gate: str | None, delta: float, states: bool) -> dict:
+def work(seed: int, run: str, gate: str | None, delta: float, states: bool, mixture: str | None = None) -> dict:
     loaded = setup(run)
     drive, teacher = loaded.policy, loaded.teacher
+    if mixture is not None:
+        if mixture not in _NETS:
+            _NETS[mixture] = Mixture(loaded.actor, load_heads(mixture))
+        mixed = _NETS[mixture]
+
+        def drive(obs: torch.Tensor) -> int:
+            return int(mixed(obs[None])[0].argmax(-1)[0])
+
     if gate is not None:
-        if gate not in _GATE:
-            _GATE[gate] = load_gate(gate)
-        net = _GATE[gate]
+        if gate not in _NETS:
+            _NETS[gate] = load_gate(gate)
+        net = _NETS[gate]
 
         def drive(obs: torch.Tensor) -> int:
             action = loaded.policy(obs).reshape(1)
@@ -51,21 +59,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--gate")
     parser.add_argument("--delta", type=float, default=0.4)
+    parser.add_argument("--mixture")
     parser.add_argument("--no-states", dest="states", action="store_false")
     args = parser.parse_args()
-    job = partial(work, run=args.policy, gate=args.gate, delta=args.delta, states=args.states)
-    start, got = time.monotonic(), []
-    with get_context("spawn").Pool(args.workers) as pool:
-        for i, row in enumerate(pool.imap(job, range(args.first, args.first + args.episodes), chunksize=4), 1):
-            got.append(row)
-            if i % 100 == 0:
-                spent = time.monotonic() - start
-                crashes = sum(r["crash"] is not None for r in got)
-                eta = spent / i * (args.episodes - i) / 60
-                print(
-                    f"{i}/{args.episodes} episodes, {crashes} crashes, {spent / 60:.1f} min, ETA {eta:.1f} min",
-                    flush=True,
-                )
+    job = partial(work, run=args.policy, gate=args.gate, delta=args.delta, states=args.states, mixture=args.mixture)
+    seeds = list(range(args.first, args.first + args.episodes))
+    got = pooled(job, seeds, args.workers, 4, 100, lambda got: f"{sum(r['crash'] is not None for r in got)} crashes, ")
     torch.save(got, args.out)
     print(args.out, "crashes", sum(r["crash"] is not None for r in got), "of", args.episodes)
 

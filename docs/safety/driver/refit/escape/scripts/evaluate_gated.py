@@ -6,16 +6,13 @@ the escape network's most likely clear action where that beats the policy's by m
 """
 
 import argparse
-import json
 
 import torch
-from common import gated, load_gate, setup
+from common import evaluate, gated, load_gate, setup
 from tensordict import TensorDict
-from tensordict.nn import TensorDictModule
 from torch import nn
 
 from safedrive.agents.models import policy_logits
-from safedrive.analysis.evaluation import EvalSetup, measure
 
 
 class Gated(nn.Module):
@@ -44,16 +41,8 @@ def main() -> None:
     args = parser.parse_args()
     loaded = setup(args.policy)
     gate = Gated(loaded.actor, loaded.teacher, load_gate(args.gate), args.delta)
-    policy = TensorDictModule(gate, in_keys=["observation"], out_keys=["action"])
-    setup_args = EvalSetup(episodes=args.episodes, seed=args.seed)
-    with torch.no_grad():
-        result = measure(loaded.state["config"]["env"], policy, setup_args, desc=args.policy)
-    result |= {"run": args.policy, "gate": args.gate, "delta": args.delta, "swapped_steps": gate.swaps}
-    with open(args.out, "w") as f:
-        json.dump(result, f, indent=1)
-    m = result["metrics"]
-    means = [round(m[key]["mean"], 2) for key in ("env_return", "collisions_per_100km")]
-    print(args.out, *means, result["crashes"], "crashes,", gate.swaps, "swapped steps")
+    extra = {"run": args.policy, "gate": args.gate, "delta": args.delta}
+    evaluate(loaded, gate, args.out, args.seed, args.episodes, extra)
 
 
 if __name__ == "__main__":

@@ -6,12 +6,10 @@ the policy's own from its episode.
 """
 
 import argparse
-import time
 from functools import partial
-from multiprocessing import get_context
 
 import torch
-from common import danger, setup
+from common import danger, pooled, setup
 
 from safedrive.analysis import hindsight
 from safedrive.envs.highway import N_ACTIONS
@@ -45,15 +43,7 @@ def main() -> None:
     parser.add_argument("--horizon", type=int, default=8)
     args = parser.parse_args()
     episodes = torch.load(args.states)
-    start, got = time.monotonic(), []
-    with get_context("spawn").Pool(args.workers) as pool:
-        job = partial(work, run=args.policy, horizon=args.horizon)
-        for i, row in enumerate(pool.imap(job, episodes, chunksize=8), 1):
-            got.append(row)
-            if i % 250 == 0:
-                spent = time.monotonic() - start
-                eta = spent / i * (len(episodes) - i) / 60
-                print(f"{i}/{len(episodes)} episodes, {spent / 60:.1f} min, ETA {eta:.1f} min", flush=True)
+    got = pooled(partial(work, run=args.policy, horizon=args.horizon), episodes, args.workers, 8, 250)
     torch.save(got, args.out)
     print(args.out, sum(len(g["rows"]) for g in got), "danger states")
 
