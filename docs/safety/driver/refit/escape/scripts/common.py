@@ -1,11 +1,13 @@
 """Shared by the escape probe's scripts: a policy directory loaded once (its checkpoint, actor, greedy policy,
 teacher and EnvPool keywords), the danger states, the escape network's features, the gate's one rule, a pool of
-workers with progress, and an evaluation on safedrive.evaluate's episodes."""
+workers with progress, the search scripts' command line, and an evaluation on safedrive.evaluate's episodes."""
 
+import argparse
 import json
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
@@ -91,6 +93,24 @@ def pooled(
                 eta = spent / i * (len(items) - i) / 60
                 print(f"{i}/{len(items)} episodes, {note(got)}{spent / 60:.1f} min, ETA {eta:.1f} min", flush=True)
     return got
+
+
+def search(doc: str | None, work: Callable, horizon: int | None = None) -> None:
+    """The command line of label.py and label_steps.py, ``POLICY STATES OUT [--workers W]`` (and ``--horizon``
+    where ``horizon`` is its default): ``work(episode, run=POLICY[, horizon=H])`` on each of STATES' episodes in
+    a pool, the rows saved to OUT."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policy")
+    parser.add_argument("states")
+    parser.add_argument("out")
+    parser.add_argument("--workers", type=int, default=2)
+    if horizon is not None:
+        parser.add_argument("--horizon", type=int, default=horizon)
+    args = parser.parse_args()
+    keywords = {"run": args.policy} | ({"horizon": args.horizon} if horizon is not None else {})
+    got = pooled(partial(work, **keywords), torch.load(args.states), args.workers, 8, 250)
+    torch.save(got, args.out)
+    print(args.out, sum(len(g["rows"]) for g in got), "danger states")
 
 
 def evaluate(loaded: Loaded, policy: nn.Module, out: str, seed: int, episodes: int, extra: dict[str, Any]) -> None:

@@ -5,11 +5,8 @@ the policy's own from its episode.
     python label.py POLICY STATES.pt OUT.pt --workers 2 --horizon 8
 """
 
-import argparse
-from functools import partial
-
 import torch
-from common import danger, pooled, setup
+from common import danger, search, setup
 
 from safedrive.analysis import hindsight
 from safedrive.envs.highway import N_ACTIONS
@@ -35,17 +32,7 @@ def work(episode: dict, run: str, horizon: int) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("policy")
-    parser.add_argument("states")
-    parser.add_argument("out")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--horizon", type=int, default=8)
-    args = parser.parse_args()
-    episodes = torch.load(args.states)
-    got = pooled(partial(work, run=args.policy, horizon=args.horizon), episodes, args.workers, 8, 250)
-    torch.save(got, args.out)
-    print(args.out, sum(len(g["rows"]) for g in got), "danger states")
+    search(__doc__, work, horizon=8)
 
 
 if __name__ == "__main__":

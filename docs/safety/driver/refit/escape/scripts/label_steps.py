@@ -5,11 +5,8 @@ label.py's flags for any horizon H are ``crash is None or crash > t + 1 + H``.
     python label_steps.py POLICY STATES.pt OUT.pt --workers 2
 """
 
-import argparse
-from functools import partial
-
 import torch
-from common import danger, pooled, setup
+from common import danger, search, setup
 
 from safedrive.analysis.hindsight import Episode
 from safedrive.envs.highway import N_ACTIONS
@@ -48,16 +45,7 @@ def work(episode: dict, run: str) -> dict:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("policy")
-    parser.add_argument("states")
-    parser.add_argument("out")
-    parser.add_argument("--workers", type=int, default=2)
-    args = parser.parse_args()
-    episodes = torch.load(args.states)
-    got = pooled(partial(work, run=args.policy), episodes, args.workers, 8, 250)
-    torch.save(got, args.out)
-    print(args.out, sum(len(g["rows"]) for g in got), "danger states")
+    search(__doc__, work)
 
 
 if __name__ == "__main__":
