@@ -113,6 +113,17 @@ def search(doc: str | None, work: Callable, horizon: int | None = None) -> None:
     print(args.out, sum(len(g["rows"]) for g in got), "danger states")
 
 
+def eval_args(doc: str | None, net: str) -> argparse.ArgumentParser:
+    """The evaluate scripts' parser: ``POLICY NET OUT --seed --episodes`` (``net`` names the second argument)."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("policy")
+    parser.add_argument(net)
+    parser.add_argument("out")
+    parser.add_argument("--seed", type=int, default=12345)
+    parser.add_argument("--episodes", type=int, default=100)
+    return parser
+
+
 def evaluate(loaded: Loaded, policy: nn.Module, out: str, seed: int, episodes: int, extra: dict[str, Any]) -> None:
     """``policy`` (flat observations to actions, counting its ``swaps``) on safedrive.evaluate's episodes of
     ``loaded``'s env: its ``measure``, with ``extra`` and the swapped steps added, written to ``out`` as JSON."""

@@ -5,10 +5,8 @@ the escape network's most likely clear action where that beats the policy's by m
     python evaluate_gated.py POLICY GATE.pt OUT.json --seed 12345 --episodes 100 --delta 0.4
 """
 
-import argparse
-
 import torch
-from common import evaluate, gated, load_gate, setup
+from common import eval_args, evaluate, gated, load_gate, setup
 from tensordict import TensorDict
 from torch import nn
 
@@ -31,12 +29,7 @@ class Gated(nn.Module):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("policy")
-    parser.add_argument("gate")
-    parser.add_argument("out")
-    parser.add_argument("--seed", type=int, default=12345)
-    parser.add_argument("--episodes", type=int, default=100)
+    parser = eval_args(__doc__, "gate")
     parser.add_argument("--delta", type=float, default=0.4)
     args = parser.parse_args()
     loaded = setup(args.policy)

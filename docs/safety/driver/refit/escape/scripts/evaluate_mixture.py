@@ -4,15 +4,10 @@ own episodes (its measure(): the same envs, seeds, metrics and crash attribution
     python evaluate_mixture.py POLICY HEADS.pt OUT.json --seed 12345 --episodes 100
 """
 
-import argparse
-
 import torch
-from common import evaluate, setup
+from common import eval_args, evaluate, setup
 from mixture import Mixture, load_heads
-from tensordict import TensorDict
 from torch import nn
-
-from safedrive.agents.models import policy_logits
 
 
 class Greedy(nn.Module):
@@ -25,19 +20,14 @@ class Greedy(nn.Module):
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         flat = observation.reshape(-1, observation.shape[-1])
-        action = self.mixture(flat)[0].argmax(-1)
-        student = policy_logits(self.mixture.actor, TensorDict({"observation": flat}, [flat.shape[0]])).argmax(-1)
-        self.swaps += int((action != student).sum())
+        logits, _, student = self.mixture(flat)
+        action = logits.argmax(-1)
+        self.swaps += int((action != student.argmax(-1)).sum())
         return action.reshape(observation.shape[:-1])
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("policy")
-    parser.add_argument("heads")
-    parser.add_argument("out")
-    parser.add_argument("--seed", type=int, default=12345)
-    parser.add_argument("--episodes", type=int, default=100)
+    parser = eval_args(__doc__, "heads")
     args = parser.parse_args()
     loaded = setup(args.policy)
     greedy = Greedy(Mixture(loaded.actor, load_heads(args.heads)))

@@ -12,11 +12,8 @@ import argparse
 import torch
 from common import danger, feats, setup
 from mixture import WIDTHS, Ensemble, Heads, Mixture
-from tensordict import TensorDict
 from torch import nn
 from torch.nn.functional import binary_cross_entropy_with_logits as bce
-
-from safedrive.agents.models import policy_logits
 
 NEGATIVES = 50_000  # non-danger states sampled per pair
 
@@ -89,9 +86,9 @@ def report(heads: Heads | Ensemble, part: dict, actor: nn.Module) -> None:
         members = heads.members if isinstance(heads, Ensemble) else [heads]
         d_in, e_in = (torch.stack(z).mean(0) for z in zip(*[m.logits(part["obs"])[:2] for m in members], strict=True))
         d_out = torch.stack([m.logits(part["others"])[0] for m in members]).mean(0)
-        logits, g = Mixture(actor, heads)(part["obs"])
-        out_logits, _ = Mixture(actor, heads)(part["others"])
-        out_own = policy_logits(actor, TensorDict({"observation": part["others"]}, [len(part["others"])])).argmax(-1)
+        logits, g, _ = Mixture(actor, heads)(part["obs"])
+        out_logits, _, out_student = Mixture(actor, heads)(part["others"])
+        out_own = out_student.argmax(-1)
     is_danger = torch.cat([torch.ones(len(d_in)), torch.zeros(len(d_out))])
     print("danger AUC", round(auc(torch.cat([d_in, d_out]), is_danger), 4))
     print("others with sigmoid(danger) > 0.5:", int((d_out.sigmoid() > 0.5).sum()), "of", len(d_out))

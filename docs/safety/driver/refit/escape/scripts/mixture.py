@@ -55,16 +55,17 @@ class Ensemble(nn.Module):
 
 
 class Mixture(nn.Module):
-    """The student's actor and the heads as one policy: ``forward`` gives the mixture's logits and its gate."""
+    """The student's actor and the heads as one policy: ``forward`` gives the mixture's logits, its gate and the
+    student's own probabilities."""
 
     def __init__(self, actor: nn.Module, heads: Heads | Ensemble) -> None:
         super().__init__()
         self.actor, self.heads = actor, heads
 
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         student = policy_logits(self.actor, TensorDict({"observation": obs}, [obs.shape[0]])).softmax(-1)
         g, choice = self.heads(obs)
-        return ((1 - g[:, None]) * student + g[:, None] * choice).clamp_min(1e-12).log(), g
+        return ((1 - g[:, None]) * student + g[:, None] * choice).clamp_min(1e-12).log(), g, student
 
 
 def load_heads(path: str | Path) -> Heads | Ensemble:
