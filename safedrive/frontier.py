@@ -3,6 +3,8 @@
     python -m safedrive.frontier outputs/multirun/safety/main outputs/multirun/safety/constraints \\
         --reference outputs/reference/rule/eval.json --out docs/safety
 
+A run is a directory with a ``config.yaml`` and the evaluation file; its CSV training logs are read where it has
+them (a refitted or copied policy has none: it is drawn and tabled, and left out of the learning curves).
 Runs are grouped by config: the variant, and the variant, PPO and env keys in which runs of that variant
 differ (``lagrangian cost_limit=0.3``), or by ``--label DIR=NAME`` for the runs under one of the paths; each seed
 is one sample. It writes:
@@ -137,9 +139,10 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[
     for name, group in groups.items():
         cells = [_cell(per_seed({name: group}, eval_file, metric)[name]) for metric in COLUMNS]
         frames = {run.evaluations[eval_file].get("frames") for run in group}
+        minutes = [training_minutes(r) for r in group]
         cells += [
             " / ".join(str(f) for f in sorted(frames, key=str)),
-            f"{np.mean([training_minutes(r) for r in group]):.1f}",
+            "-" if np.isnan(minutes).all() else f"{np.nanmean(minutes):.1f}",
         ]
         lines.append(f"| {name} | {len(group)} | " + " | ".join(cells) + " |")
     for reference in references:
@@ -148,6 +151,22 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[
         name = f"{reference['variant']} (reference, {reference['episodes']} episodes)"
         lines.append(f"| {name} | - | " + " | ".join(cells) + " | - | - |")
     return lines
+
+
+def unlogged_lines(groups: Mapping[str, list[Run]]) -> list[str]:
+    """A sentence naming the configs with a run that has no training curves (a refitted or copied policy)."""
+    names = [
+        name for name, group in groups.items() if any(not set(plots.LEARNING_METRICS) <= set(r.scalars) for r in group)
+    ]
+    if not names:
+        return []
+    listed = ", ".join(f"`{name}`" for name in names)
+    return [
+        f"No training logs for some runs of {listed} (a refitted or copied policy: the evaluation alone); "
+        "those configs are left out of the learning curves, and their training time is that of the runs "
+        "with logs, or `-`.",
+        "",
+    ]
 
 
 def test_lines(groups: Mapping[str, list[Run]], eval_file: str, baseline: str | None) -> list[str]:
@@ -174,7 +193,7 @@ def build(
     named: Mapping[Path, str] | None = None,
 ) -> str:
     """Writes the figures and ``frontier.md`` to ``out_dir``; returns the markdown."""
-    runs = [run for path in paths for run in load_runs(path, [eval_file])]
+    runs = [run for path in paths for run in load_runs(path, [eval_file], logs=False)]
     groups = group_runs(runs, eval_file, named)
     references = read_references(reference_paths)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -192,6 +211,7 @@ def build(
         "",
         *table(groups, eval_file, references),
         "",
+        *unlogged_lines(groups),
         *test_lines(groups, eval_file, baseline),
         "Crash attribution (from each crash's last observation) and action shares:",
         "",

@@ -83,8 +83,9 @@ def series(path: Path) -> dict[int, float]:
     return {step: float(line.rstrip("\n").partition(",")[2]) for step, line in whole_rows(path)}
 
 
-def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
-    """The runs under ``path`` (or ``path`` itself) that have a config and CSV scalars."""
+def load_runs(path: Path, eval_files: Sequence[str], logs: bool = True) -> list[Run]:
+    """The runs under ``path`` (or ``path`` itself) that have a config and CSV scalars; with ``logs`` off, every
+    directory with a config, its CSV scalars read if it has them (a refitted or copied policy has none)."""
     if not path.is_dir():
         raise ConfigError(f"{path} is not a directory")
     candidates = [path] if (path / "config.yaml").is_file() else sorted(p for p in path.iterdir() if p.is_dir())
@@ -93,21 +94,22 @@ def load_runs(path: Path, eval_files: Sequence[str]) -> list[Run]:
         csv_dir = run_dir / "csv" / "scalars"
         if not (run_dir / "config.yaml").is_file():
             continue
-        if not any(csv_dir.rglob("*.csv")):
+        if logs and not any(csv_dir.rglob("*.csv")):
             raise ConfigError(
                 f"{run_dir} has no CSV logs in {csv_dir} (trained with logger.csv off?); the report reads them"
             )
         cfg = load_saved(run_dir)
         scalars = read_scalars(csv_dir)
         missing = [name for name in (*CURVES, "train/episodes") if not scalars.get(name)]
-        if missing:
+        if logs and missing:
             raise ConfigError(f"{run_dir}: its CSV logs lack {', '.join(missing)} (no whole row; looked in {csv_dir})")
         evaluations = {
             name: json.loads((run_dir / name).read_text()) for name in eval_files if (run_dir / name).is_file()
         }
         runs.append(Run(run_dir, str(cfg.variant.name), int(cfg.seed), scalars, evaluations))
     if not runs:
-        raise ConfigError(f"no runs in {path}: looked for */config.yaml with CSV logs in */csv/scalars/")
+        with_logs = " with CSV logs in */csv/scalars/" if logs else ""
+        raise ConfigError(f"no runs in {path}: looked for */config.yaml{with_logs}")
     return runs
 
 

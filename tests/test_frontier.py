@@ -9,6 +9,7 @@ import pytest
 from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
 
+from safedrive.config.errors import ConfigError
 from safedrive.evaluate import main as evaluate
 from safedrive.frontier import build, labels, main, table, training_minutes
 from safedrive.report import Run, load_runs
@@ -116,3 +117,32 @@ def test_training_minutes_and_labels_by_hand(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(tmp_path / "a"), "--out", str(tmp_path / "out"), "--label", f"{tmp_path / 'b'}=other"])
     assert "--label" in capsys.readouterr().err
+
+
+def test_a_policy_without_training_logs_is_drawn_and_tabled_but_not_curved(tmp_path, capsys):
+    """A refitted or copied policy (a checkpoint and config, no CSV logs) joins the frontier and its table, with no
+    training time, and stays out of the learning curves; the report still refuses it."""
+    trained = tmp_path / "trained"
+    train(compose_cfg(*TINY_ENVPOOL, "logger=csv"), trained / "run")
+    copied = tmp_path / "copied" / "run"
+    copied.mkdir(parents=True)
+    for name in ("config.yaml", "checkpoint.pt"):
+        (copied / name).write_bytes((trained / "run" / name).read_bytes())
+    for run in (trained / "run", copied):
+        evaluate([str(run), "--episodes", "4", "--num-envs", "2"])
+    assert (
+        json.loads((copied / "eval.json").read_text())["per_episode"]
+        == json.loads((trained / "run" / "eval.json").read_text())["per_episode"]
+    )  # the same policy on the same episodes
+    text = build([trained, tmp_path / "copied"], tmp_path / "out", "eval.json", named={tmp_path / "copied": "copy"})
+    rows: dict[str, list[str]] = {}  # the first table's row of each config
+    for line in text.splitlines():
+        if line.startswith("| "):
+            rows.setdefault(line.split(" | ")[0].strip("| "), line.split(" | "))
+    assert rows["copy"][1] == "1" and rows["copy"][-1].strip(" |") == "-"
+    assert rows["baseline"][-1].strip(" |") != "-"  # the trained run's frames over its last perf/fps
+    [sentence] = [line for line in text.splitlines() if line.startswith("No training logs")]
+    assert sentence.startswith("No training logs for some runs of `copy` (") and "`baseline`" not in sentence
+    assert (tmp_path / "out" / "learning.png").is_file() and (tmp_path / "out" / "frontier.png").is_file()
+    with pytest.raises(ConfigError, match="has no CSV logs"):
+        load_runs(tmp_path / "copied", [])
