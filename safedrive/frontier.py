@@ -34,14 +34,14 @@ from omegaconf import OmegaConf
 
 from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
-from safedrive.analysis.learning import learning_section, read_references
+from safedrive.analysis.learning import has_curves, learning_section, read_references
+from safedrive.analysis.runs import Run, load_runs
 from safedrive.analysis.shared import shared_section
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config.cli import composed
 from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.resume import not_results
 from safedrive.config.saved import flat, load_saved
-from safedrive.report import Run, load_runs
 
 AXES = ("collisions_per_100km", "env_return")
 COLUMNS = {
@@ -155,9 +155,7 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[
 
 def unlogged_lines(groups: Mapping[str, list[Run]]) -> list[str]:
     """A sentence naming the configs with a run that has no training curves (a refitted or copied policy)."""
-    names = [
-        name for name, group in groups.items() if any(not set(plots.LEARNING_METRICS) <= set(r.scalars) for r in group)
-    ]
+    names = [name for name, group in groups.items() if not all(has_curves(r) for r in group)]
     if not names:
         return []
     listed = ", ".join(f"`{name}`" for name in names)

@@ -23,13 +23,11 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import json
 import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from omegaconf import OmegaConf
@@ -38,16 +36,15 @@ from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
 from safedrive.analysis.learning import curve_matrix, learning_section, read_references
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
+from safedrive.analysis.runs import CURVES, Run, load_runs
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.config import variants
 from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.resume import not_results
 from safedrive.config.saved import flat, load_saved
-from safedrive.training.logs import whole_rows
 
 EVAL_FILES = ("eval.json", "eval_stochastic.json", "eval_gym.json", "eval_gym_stochastic.json")
 EVAL_SETUP = ("episodes", "policy", "backend", "eval_seed")
-CURVES = ("train/episode_return", "train/env_return", "train/episode_length", "train/collisions_per_episode")
 
 
 @dataclass
@@ -62,55 +59,6 @@ class Cutoff:
         if self.episodes is not None:
             return f"after episode {self.episodes}"
         return f"after {self.fraction:.0%} of the frames"
-
-
-@dataclass
-class Run:
-    path: Path
-    variant: str
-    seed: int
-    scalars: dict[str, dict[int, float]]
-    evaluations: dict[str, dict[str, Any]]  # eval file name -> its contents
-
-
-def read_scalars(csv_dir: Path) -> dict[str, dict[int, float]]:
-    """Every CSV series under ``csv_dir``, by name relative to it: its whole ``step,value`` rows."""
-    return {str(path.relative_to(csv_dir).with_suffix("")): series(path) for path in csv_dir.rglob("*.csv")}
-
-
-def series(path: Path) -> dict[int, float]:
-    """A CSV file's whole ``step,value`` rows (:func:`safedrive.training.logs.whole_rows`) as ``{step: value}``."""
-    return {step: float(line.rstrip("\n").partition(",")[2]) for step, line in whole_rows(path)}
-
-
-def load_runs(path: Path, eval_files: Sequence[str], logs: bool = True) -> list[Run]:
-    """The runs under ``path`` (or ``path`` itself) that have a config and CSV scalars; with ``logs`` off, every
-    directory with a config, its CSV scalars read if it has them (a refitted or copied policy has none)."""
-    if not path.is_dir():
-        raise ConfigError(f"{path} is not a directory")
-    candidates = [path] if (path / "config.yaml").is_file() else sorted(p for p in path.iterdir() if p.is_dir())
-    runs = []
-    for run_dir in candidates:
-        csv_dir = run_dir / "csv" / "scalars"
-        if not (run_dir / "config.yaml").is_file():
-            continue
-        if logs and not any(csv_dir.rglob("*.csv")):
-            raise ConfigError(
-                f"{run_dir} has no CSV logs in {csv_dir} (trained with logger.csv off?); the report reads them"
-            )
-        cfg = load_saved(run_dir)
-        scalars = read_scalars(csv_dir)
-        missing = [name for name in (*CURVES, "train/episodes") if not scalars.get(name)]
-        if logs and missing:
-            raise ConfigError(f"{run_dir}: its CSV logs lack {', '.join(missing)} (no whole row; looked in {csv_dir})")
-        evaluations = {
-            name: json.loads((run_dir / name).read_text()) for name in eval_files if (run_dir / name).is_file()
-        }
-        runs.append(Run(run_dir, str(cfg.variant.name), int(cfg.seed), scalars, evaluations))
-    if not runs:
-        with_logs = " with CSV logs in */csv/scalars/" if logs else ""
-        raise ConfigError(f"no runs in {path}: looked for */config.yaml{with_logs}")
-    return runs
 
 
 def pooling_warnings(groups: dict[str, list[Run]]) -> list[str]:

@@ -20,10 +20,10 @@ import torch
 from omegaconf import OmegaConf
 
 from safedrive.analysis.metric_names import EVAL_METRICS
+from safedrive.analysis.runs import read_scalars
 from safedrive.analysis.stats import mean_ci, ratio_ci
 from safedrive.config.errors import ConfigError
 from safedrive.report import main as report_main
-from safedrive.report import read_scalars
 from safedrive.training import checkpoint
 from safedrive.training.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 

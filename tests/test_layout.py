@@ -3,10 +3,12 @@ builder, and the light modules that checking a command line and reading results 
 
 from __future__ import annotations
 
+import ast
 import functools
 import inspect
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -106,3 +108,22 @@ def test_the_package_inits_the_registry_and_the_rules_load_no_torch():
 def test_each_variant_builds_with_every_backend_as_checked():
     for name in registry():
         assert inspect.isclass(backend_class(name))
+
+
+def test_no_command_imports_another():
+    """The top-level modules are the commands; what two of them share lives in a sub-package."""
+    package = Path(safedrive.policies.rule.__file__).parents[1]
+    commands = {p.stem for p in package.glob("*.py") if p.stem != "__init__"}
+    assert {"train", "evaluate", "report", "frontier"} <= commands
+    found = []
+    for name in sorted(commands):
+        for node in ast.walk(ast.parse((package / f"{name}.py").read_text())):
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                targets = [f"{base}.{alias.name}" for alias in node.names] if base == "safedrive" else [base]
+            else:
+                continue
+            found += [(name, t) for t in targets if t.split(".")[:2] in [["safedrive", c] for c in commands]]
+    assert found == []

@@ -13,7 +13,8 @@ import pytest
 from safedrive.analysis.learning import curve_matrix, trailing_mean
 from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.plots import band
-from safedrive.report import Cutoff, Run, final_table, main, stable_lengths, training_table
+from safedrive.analysis.runs import Run
+from safedrive.report import Cutoff, final_table, main, stable_lengths, training_table
 
 FIGURES = {
     "fig1_baseline.png": (400, 1100),

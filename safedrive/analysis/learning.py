@@ -54,12 +54,17 @@ def read_references(paths: Sequence[Path]) -> list[dict[str, Any]]:
     return [json.loads(Path(path).read_text()) for path in paths]
 
 
+def has_curves(run: HasScalars) -> bool:
+    """Whether ``run`` logged both learning curves (a refitted or copied policy has no training logs)."""
+    return set(plots.LEARNING_METRICS) <= set(run.scalars)
+
+
 def learning_section(
     groups: Mapping[str, Sequence[HasScalars]], out_dir: Path, smooth: int, references: Sequence[Mapping[str, Any]]
 ) -> list[str]:
     """Writes ``learning.png`` for ``groups`` (name -> its seeds' runs) and returns its markdown section; nothing
     when no run logged the curves (runs older than ``train/collisions_per_100km``)."""
-    logged = {name: g for name, g in groups.items() if all(set(plots.LEARNING_METRICS) <= set(r.scalars) for r in g)}
+    logged = {name: g for name, g in groups.items() if all(has_curves(r) for r in g)}
     if not logged:
         return []
     curves = {name: {m: curve_matrix(g, m, smooth) for m in plots.LEARNING_METRICS} for name, g in logged.items()}
