@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import copy
 import csv
 import os
 import subprocess
 import sys
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hydra import compose, initialize_config_dir
@@ -142,3 +145,93 @@ def assert_one_line_error(overrides: list[str], message: str) -> None:
     with pytest.raises(ConfigError) as info:
         check_command_line(overrides)
     assert str(info.value).startswith(message) and "\n" not in str(info.value), str(info.value)
+
+
+def assert_same_state(saved: Any, restored: Any, where: str = "state") -> None:
+    """``saved`` and ``restored`` hold the same keys, and equal tensors, numbers and strings, bit for bit."""
+    import torch
+
+    if isinstance(saved, Mapping):
+        assert isinstance(restored, Mapping) and set(saved) == set(restored), f"{where}: {set(saved) ^ set(restored)}"
+        for key in saved:
+            assert_same_state(saved[key], restored[key], f"{where}.{key}")
+    elif isinstance(saved, list | tuple):
+        assert isinstance(restored, list | tuple) and len(saved) == len(restored), where
+        for i, (a, b) in enumerate(zip(saved, restored, strict=True)):
+            assert_same_state(a, b, f"{where}[{i}]")
+    elif isinstance(saved, torch.Tensor):
+        assert isinstance(restored, torch.Tensor) and torch.equal(saved.cpu(), restored.cpu()), f"{where} differs"
+    else:
+        assert saved == restored, f"{where}: {saved!r} != {restored!r}"
+
+
+class Replay:
+    """A stand-in for a run's collector: it yields recorded batches (each a batch of ``batch`` frames) instead of
+    stepping envs, from the one after ``frames`` on. With ``stop_after``, asking for the batch after that many
+    raises ``stop`` (Ctrl-C or a SIGTERM at a batch boundary)."""
+
+    def __init__(
+        self, batches: list[Any], batch: int, frames: int, stop_after: int | None, stop: BaseException
+    ) -> None:
+        self.batches, self.start, self.stop_after, self.stop = batches, frames // batch, stop_after, stop
+
+    def __iter__(self) -> Iterator[Any]:
+        for count, data in enumerate(self.batches[self.start :]):
+            if count == self.stop_after:
+                raise self.stop
+            yield data.clone()
+
+    def update_policy_weights_(self) -> None:
+        pass
+
+    def shutdown(self) -> None:
+        pass
+
+
+class Restored:
+    """Patches the trainer's ``build_agent`` and ``make_collector``: it notes, in ``seen``, the agent's state and the
+    RNG states with which the trainer builds its collector (all it restored by then) and the frames, then builds
+    the real collector, or with ``batches`` a :class:`Replay` of them."""
+
+    def __init__(
+        self,
+        batches: list[Any] | None = None,
+        batch: int = 0,
+        stop_after: int | None = None,
+        stop: BaseException | None = None,
+    ) -> None:
+        self.batches, self.batch, self.stop_after, self.stop = batches, batch, stop_after, stop or KeyboardInterrupt()
+        self.agents: list[Any] = []
+        self.seen: list[tuple[dict, dict, int]] = []
+
+    def patch(self, monkeypatch: pytest.MonkeyPatch) -> Restored:
+        from safedrive.training import trainer
+        from safedrive.training.checkpoint import rng_state
+
+        real_build, real_collector = trainer.build_agent, trainer.make_collector
+
+        def build_agent(variant: Any) -> Any:
+            self.agents.append(real_build(variant))
+            return self.agents[-1]
+
+        def make_collector(env_fn: Any, policy: Any, run: Any, device: Any, frames: int) -> Any:
+            self.seen.append((copy.deepcopy(self.agents[-1].state_dict()), rng_state(), frames))
+            if self.batches is None:
+                return real_collector(env_fn, policy, run, device, frames)
+            return Replay(self.batches, self.batch, frames, self.stop_after, self.stop)
+
+        monkeypatch.setattr(trainer, "build_agent", build_agent)
+        monkeypatch.setattr(trainer, "make_collector", make_collector)
+        return self
+
+    def assert_restored(self, saved: Mapping[str, Any]) -> None:
+        """The last job built its collector with the agent state and the RNG states of the checkpoint ``saved``."""
+        agent_state, rng, frames = self.seen[-1]
+        assert frames == saved["frames"] > 0
+        assert_same_state({key: value for key, value in saved.items() if key in agent_state}, agent_state)
+        assert_same_state(saved["rng"], rng, "rng")
+
+
+def without_clock(rows: list) -> list:
+    """A run's ``(step, row)`` metric rows without ``perf/fps``, the one wall-clock metric."""
+    return [(step, {k: v for k, v in row.items() if k != "perf/fps"}) for step, row in rows]

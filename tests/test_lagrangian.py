@@ -1,4 +1,5 @@
-"""PPO-Lagrangian: a real tiny run writes lambda to the CSV, lambda follows its rule, and resume restores it."""
+"""PPO-Lagrangian: a real tiny run writes lambda to the CSV, lambda follows its rule, resume restores it, and the
+mixed advantage, the cost critic and the loss that takes them match a batch computed by hand."""
 
 from __future__ import annotations
 
@@ -10,10 +11,13 @@ import pytest
 import torch
 from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
+from tensordict import TensorDict
 
 import safedrive.training.trainer
+from safedrive.agents.lagrangian import LagrangianAgent
 from safedrive.config.cli import check_command_line
 from safedrive.config.errors import ConfigError
+from safedrive.config.schema import check_config
 from safedrive.training.checkpoint import load_checkpoint
 
 TINY = [*TINY_ENVPOOL, "variant=lagrangian", "ppo.total_frames=256", "logger=csv"]
@@ -81,3 +85,68 @@ def test_bad_lagrangian_values_are_one_line(override, message):
     with pytest.raises(ConfigError) as info:
         check_command_line(["variant=lagrangian", override])
     assert str(info.value).startswith(message) and "\n" not in str(info.value)
+
+
+def hand_batch(agent: LagrangianAgent) -> TensorDict:
+    """One episode of 3 steps, observation 1-d, ended at its last step: rewards 1, 2, 4 and costs 0, 1, 0."""
+
+    obs = torch.tensor([[[0.0], [1.0], [2.0]]])
+    next_obs = torch.tensor([[[1.0], [2.0], [3.0]]])
+    done = torch.tensor([[[False], [False], [True]]])
+    batch = TensorDict(
+        {
+            "observation": obs,
+            "action": torch.zeros(1, 3, dtype=torch.long),
+            "next": {
+                "observation": next_obs,
+                "reward": torch.tensor([[[1.0], [2.0], [4.0]]]),
+                "cost": torch.tensor([[[0.0], [1.0], [0.0]]]),
+                "done": done,
+                "terminated": done.clone(),
+                "truncated": torch.zeros_like(done),
+            },
+        },
+        batch_size=[1, 3],
+    )
+    with torch.no_grad():
+        batch["action_log_prob"] = agent.actor.get_dist(batch.select("observation")).log_prob(batch["action"])
+    return batch
+
+
+def constant_critic(critic: torch.nn.Module, value: float) -> None:
+    """Makes ``critic`` output ``value`` on every observation: its last layer's weights 0, its bias ``value``."""
+    last = [m for m in critic.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.fill_(value)
+
+
+@pytest.mark.parametrize(
+    "lam, expected",
+    [
+        # A_r = [3, 4, 4] (gamma 0.5, lambda 1, V_r = 0): mean 11/3, std 1/sqrt(3): norm = [-2, 1, 1] / sqrt(3).
+        (0.0, [-2 / 3**0.5, 1 / 3**0.5, 1 / 3**0.5]),
+        # A_c = G_c - V_c = [0.5, 1, 0] - 0.5 = [0, 0.5, -0.5] (mean 0): (norm - 3 A_c) / 4.
+        (3.0, [(-2 / 3**0.5) / 4, (1 / 3**0.5 - 1.5) / 4, (1 / 3**0.5 + 1.5) / 4]),
+    ],
+)
+def test_the_mixed_advantage_and_the_cost_critic_by_hand(lam, expected):
+    run = check_config(compose_cfg("variant=lagrangian", "ppo.gamma=0.5", "ppo.gae_lambda=1.0"))
+    agent = LagrangianAgent(cost_limit=0.1, cost_gamma=0.5, cost_lambda=1.0, multiplier={"init": lam, "max": 10.0})
+    agent.build(1, 5, run.ppo, run.model, torch.device("cpu"))
+    constant_critic(agent.critic, 0.0)
+    constant_critic(agent.cost_critic, 0.5)
+    data = agent.mixed_advantage(hand_batch(agent))
+    torch.testing.assert_close(data["cost_advantage"].reshape(-1), torch.tensor([0.0, 0.5, -0.5]))
+    torch.testing.assert_close(data["cost_value_target"].reshape(-1), torch.tensor([0.5, 1.0, 0.0]))
+    torch.testing.assert_close(data["advantage"].reshape(-1), torch.tensor(expected))
+    flat = data.reshape(-1)
+    # The cost critic's loss: critic_coeff (0.5) x mean((0.5 - [0.5, 1, 0])^2) = 0.5 x 1/6.
+    loss = agent.cost_critic_loss(flat)["loss_cost_critic"]
+    torch.testing.assert_close(loss, torch.tensor(0.5 / 6))
+    # ClipPPOLoss takes the mixed advantage as it is (its own normalisation is off): -mean(ratio x A), at ratios
+    # inside the clip range (log-ratios 0.1, -0.1, 0.05).
+    log_ratio = torch.tensor([0.1, -0.1, 0.05])
+    flat["action_log_prob"] = flat["action_log_prob"] - log_ratio
+    objective = agent.loss_module(flat.exclude("next"))["loss_objective"]
+    torch.testing.assert_close(objective, -(log_ratio.exp() * torch.tensor(expected)).mean())

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from conftest import Restored, assert_same_state, without_clock
 from omegaconf import OmegaConf
 
 from safedrive.config.cli import check_command_line
@@ -36,6 +37,7 @@ RUN = [
     "progress=false",
 ]
 ENV = {**os.environ, "WANDB_SILENT": "true"}
+TIMEOUT = 600  # s: a run of a few seconds, on a loaded 2-core machine
 
 
 def train_command(*args: str) -> list[str]:
@@ -55,12 +57,14 @@ def killed(tmp_path_factory) -> tuple[Path, Path, int]:
     root = tmp_path_factory.mktemp("killed")
     run = root / "run"
     process = subprocess.Popen(train_command(*RUN, f"hydra.run.dir={run}"), cwd=root, env=ENV)
-    deadline = time.monotonic() + 300
-    while frames_in(run / "checkpoint.pt") < 2 * BATCH:
-        assert process.poll() is None and time.monotonic() < deadline, "the run ended before it could be killed"
-        time.sleep(0.05)
-    process.send_signal(signal.SIGKILL)
-    process.wait()
+    deadline = time.monotonic() + TIMEOUT
+    try:
+        while frames_in(run / "checkpoint.pt") < 2 * BATCH:
+            assert process.poll() is None and time.monotonic() < deadline, "the run ended before it could be killed"
+            time.sleep(0.05)
+    finally:
+        process.send_signal(signal.SIGKILL)  # the kill under test, or the cleanup of a run that failed the wait
+        process.wait(timeout=TIMEOUT)
     kept = frames_in(run / "checkpoint.pt")
     assert 2 * BATCH <= kept < TOTAL
     shutil.copytree(run, root / "snapshot")
@@ -75,7 +79,9 @@ def steps_of(path: Path) -> list[int]:
 @pytest.mark.slow
 def test_a_killed_run_resumes_to_the_same_total_with_whole_logs(killed):
     run, _, kept = killed
-    result = subprocess.run(train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True)
+    result = subprocess.run(
+        train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True, timeout=TIMEOUT
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     assert f"resuming {run} from {kept} frames" in (run / "train.log").read_text()
     state = load_checkpoint(run / "checkpoint.pt")
@@ -89,25 +95,35 @@ def test_a_killed_run_resumes_to_the_same_total_with_whole_logs(killed):
     assert wandb_steps(run) == expected  # the killed segment and the resumed one, as wandb sync sends them
     segments = sorted((run / "wandb").glob("offline-run-*"))
     assert len(segments) == 2 and len({s.name.rsplit("-", 1)[-1] for s in segments}) == 1  # one run id
-    again = subprocess.run(train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True)
+    again = subprocess.run(
+        train_command(f"resume={run}"), cwd=run.parent, env=ENV, capture_output=True, text=True, timeout=TIMEOUT
+    )
     assert again.returncode == 0 and "already complete (1280 frames)" in (run / "train.log").read_text()
     assert steps_of(run / "csv" / "scalars" / "frames.csv") == expected
 
 
-def resume_in_process(run: Path) -> dict:
-    """Automatic resume: training into a directory that holds a checkpoint of the same config."""
-    train(OmegaConf.load(run / "config.yaml"), run)
-    return load_checkpoint(run / "checkpoint.pt")
-
-
 @pytest.mark.slow
-def test_resuming_is_deterministic_and_the_part_before_the_kill_matches_an_unbroken_run(killed, tmp_path):
+def test_a_killed_run_resumes_with_what_it_saved_deterministically_after_its_unbroken_part(
+    killed, tmp_path, monkeypatch
+):
+    """The resumed job holds the SIGKILLed run's checkpoint, tensor for tensor (weights, optimiser, RNG states), when
+    it starts collecting; two resumes of it give the same run; the part before the kill is the unbroken run.
+    After the kill the envs start new episodes (their simulator state is not saved, docs/resume.md), so the rest
+    is compared with an unbroken run in tests/test_restore.py, on the same batches."""
     _, snapshot, kept = killed
+    saved = load_checkpoint(snapshot / "checkpoint.pt")
     copies = [shutil.copytree(snapshot, tmp_path / name) for name in ("a", "b")]
-    first, second = (resume_in_process(copy) for copy in copies)
-    for name, tensor in first["policy"].items():
-        torch.testing.assert_close(tensor, second["policy"][name], rtol=0, atol=0)
+    ends = []
+    for copy in copies:
+        restored = Restored().patch(monkeypatch)  # the real collector, the real envs
+        train(OmegaConf.load(copy / "config.yaml"), copy)
+        restored.assert_restored(saved)
+        ends.append(load_checkpoint(copy / "checkpoint.pt"))
+    first, second = ends
+    assert_same_state(first["policy"], second["policy"], "policy")
+    assert_same_state(first["optimizer"], second["optimizer"], "optimizer")
     assert without_clock(first["history"]) == without_clock(second["history"])
+    monkeypatch.undo()
     cfg = OmegaConf.load(snapshot / "config.yaml")
     unbroken = list(enumerate(train(cfg, tmp_path / "unbroken")))
     before_kill = [(step, row) for step, row in first["history"] if step <= kept]
@@ -115,14 +131,6 @@ def test_resuming_is_deterministic_and_the_part_before_the_kill_matches_an_unbro
     assert [row for _, row in without_clock(before_kill)] == [
         row for _, row in without_clock(unbroken[: len(before_kill)])
     ]
-    # After the kill the envs start new episodes (their simulator state is not saved): the runs part ways.
-    after = [row["train/reward"] for step, row in first["history"] if step > kept]
-    assert after != [row["train/reward"] for _, row in unbroken[len(before_kill) :]]
-
-
-def without_clock(rows):
-    """The rows without ``perf/fps``, the one wall-clock metric."""
-    return [(step, {k: v for k, v in row.items() if k != "perf/fps"}) for step, row in rows]
 
 
 @pytest.mark.slow
@@ -159,7 +167,9 @@ def test_a_run_saved_before_ppo_compile_existed_resumes_both_ways(killed, tmp_pa
 def test_a_run_killed_before_its_first_checkpoint_cannot_be_resumed_and_starts_again(tmp_path):
     run = tmp_path / "run"
     run.mkdir()
-    result = subprocess.run(train_command(f"resume={run}"), cwd=tmp_path, env=ENV, capture_output=True, text=True)
+    result = subprocess.run(
+        train_command(f"resume={run}"), cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=TIMEOUT
+    )
     assert result.returncode == 2
     assert result.stderr.strip() == f"error: resume='{run}': no checkpoint.pt in {run}"
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 import torch
@@ -18,9 +19,11 @@ from torchrl.envs.utils import check_env_specs
 import safedrive.training.trainer
 from safedrive.config.cli import check_command_line
 from safedrive.config.errors import ConfigError
+from safedrive.envs.highway import META_ACTIONS
 from safedrive.evaluate import deployed_transforms
 from safedrive.evaluate import main as evaluate
 from safedrive.policies.rule import TTCShield
+from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.metrics import batch_metrics
 from transforms import ActionShield
 from transforms._args import ArgumentError
@@ -229,17 +232,43 @@ def test_only_the_shield_acts_in_deployment():
     assert deployed_transforms(plain(compose_cfg("variant=soft").variant), bare=False) == []
 
 
-def test_evaluate_keeps_the_shield_and_bare_measures_the_agent_alone(tmp_path):
+def always(run: Path, action: int) -> None:
+    """Rewrites ``run``'s checkpoint so that its policy's most likely action is ``action`` on every observation."""
+    state = load_checkpoint(run / "checkpoint.pt")
+    last = [name for name in state["policy"] if name.endswith(".weight")][-1]
+    state["policy"][last].zero_()
+    bias = state["policy"][last.removesuffix("weight") + "bias"]
+    bias.zero_()
+    bias[action] = 10.0
+    torch.save(state, run / "checkpoint.pt")
+
+
+def test_evaluation_keeps_the_shield_which_cuts_crashes_and_bare_takes_it_off(tmp_path):
+    """A shield run's policy made constant FASTER (it crashes in every episode alone), evaluated on the same 12
+    EnvPool episodes with its shield and ``--bare``: each is the reference constant FASTER with the shield and
+    without it, episode for episode, and the shield cuts the crashes per km by more than half."""
     run = tmp_path / "run"
-    safedrive.training.trainer.train(compose_cfg(*TINY_ENVPOOL, "variant=shield", "logger=csv"), run)
+    tiny = [word for word in TINY_ENVPOOL if not word.startswith("env.config.duration")]  # the rule's env: default
+    safedrive.training.trainer.train(compose_cfg(*tiny, "variant=shield", "logger=csv"), run)
     rows = (run / "csv" / "scalars" / "train" / "shielded.csv").read_text().split()
     assert [int(row.split(",")[0]) for row in rows] == [64, 128]  # one share per batch
     assert all(0.0 <= float(row.split(",")[1]) <= 1.0 for row in rows)
-    with_shield = evaluate([str(run), "--episodes", "4", "--num-envs", "2"])[0]
-    bare = evaluate([str(run), "--episodes", "4", "--num-envs", "2", "--bare"])[0]
-    assert 0.0 <= with_shield["shielded_share"] <= 1.0 and bare["shielded_share"] is None
+    always(run, META_ACTIONS["faster"])
+    episodes = ["--episodes", "12", "--num-envs", "4"]
+    shielded = evaluate([str(run), *episodes])[0]
+    bare = evaluate([str(run), *episodes, "--bare"])[0]
+    reference = evaluate([str(tmp_path / "faster"), *episodes, "--rule", "--constant", "faster"])[0]
+    behind = evaluate([str(tmp_path / "shielded"), *episodes, "--rule", "--constant", "faster", "--shield"])[0]
+    assert bare["crashes"] == 12 and bare["shielded_share"] is None and bare["metrics"] == reference["metrics"]
+    assert shielded["metrics"] == behind["metrics"] and shielded["shielded_share"] == behind["shielded_share"] > 0.2
+    per_km = {
+        name: result["metrics"]["collisions_per_100km"]["mean"]
+        for name, result in (("shield", shielded), ("bare", bare))
+    }
+    assert per_km["shield"] < 0.5 * per_km["bare"]
+    assert shielded["metrics"]["env_return"]["low"] > bare["metrics"]["env_return"]["high"]
     saved = json.loads((run / "eval.json").read_text())
-    assert saved["bare"] is False and saved["shielded_share"] == with_shield["shielded_share"]
+    assert saved["bare"] is False and saved["shielded_share"] == shielded["shielded_share"]
     assert json.loads((run / "eval_bare.json").read_text())["bare"] is True
 
 
