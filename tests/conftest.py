@@ -27,7 +27,8 @@ FAST = ["backend=gym", "env.id=highway-fast-v0", "env.config.duration=20"]
 TINY_PPO = ["ppo.total_frames=64", "ppo.frames_per_batch=64", "ppo.minibatch_size=32", "ppo.num_epochs=2"]
 
 
-CONTRACT_ENVS = ("single", "batched", "serial", "parallel")  # TorchRL's transform contract: check_env_specs on each
+# TorchRL's transform contract: check_env_specs on each; the parallel one starts processes, so it is slow.
+CONTRACT_ENVS = ("single", "batched", "serial", pytest.param("parallel", marks=pytest.mark.slow))
 
 
 def contract_env(kind: str, make_env):
@@ -80,6 +81,44 @@ TINY_ENVPOOL = [
     "progress=false",
 ]
 SWEEP = ["variant=baseline,soft,hard", "seed=1,2", *TINY_ENVPOOL]
+
+
+STARTED: list[str] = []  # the processes the running test started (the quick loop starts none)
+
+
+def watch_processes() -> None:
+    """Notes, in :data:`STARTED`, each subprocess and each multiprocessing process started from here on."""
+    import multiprocessing.process
+
+    popen_init, process_start = subprocess.Popen.__init__, multiprocessing.process.BaseProcess.start
+
+    def init(self: subprocess.Popen, args: Any, *rest: Any, **kwargs: Any) -> None:
+        STARTED.append(f"subprocess {str(args)[:80]}")
+        popen_init(self, args, *rest, **kwargs)
+
+    def start(self: multiprocessing.process.BaseProcess) -> None:
+        STARTED.append(f"process {type(self).__name__}")
+        process_start(self)
+
+    subprocess.Popen.__init__ = init  # type: ignore[method-assign]
+    multiprocessing.process.BaseProcess.start = start  # type: ignore[method-assign]
+
+
+watch_processes()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    STARTED.clear()
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_runtest_teardown(item: pytest.Item) -> None:
+    """A test that starts a process (its fixtures' included) must be marked slow, so that ``-m "not slow"`` starts
+    none: it fails here otherwise."""
+    if STARTED and item.get_closest_marker("slow") is None:
+        started, _ = list(STARTED), STARTED.clear()
+        pytest.fail(f"{item.nodeid} starts processes ({'; '.join(started[:3])}): mark it @pytest.mark.slow")
 
 
 def shared_fixtures(item: pytest.Item) -> list[str]:

@@ -37,6 +37,7 @@ def test_serial_env_passes_check_env_specs():
     env.close()
 
 
+@pytest.mark.slow
 def test_parallel_env_passes_check_env_specs():
     blend = "variant.transforms.reward_blend"
     env = ParallelEnv(2, env_fn("variant=soft", f"{blend}.count=cumulative"), mp_start_method="spawn")

@@ -234,7 +234,10 @@ def test_the_report_keeps_the_recorders_rule_for_whole_rows(tmp_path):
 @pytest.mark.slow
 def test_the_report_imports_neither_torchrl_nor_envpool():
     result = subprocess.run(
-        [sys.executable, "-X", "importtime", "-c", "import safedrive.report"], capture_output=True, text=True
+        [sys.executable, "-X", "importtime", "-c", "import safedrive.report"],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     assert result.returncode == 0
     assert not [line for line in result.stderr.splitlines() if "torchrl" in line or "envpool" in line]

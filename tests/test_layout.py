@@ -101,7 +101,7 @@ def test_the_package_inits_the_registry_and_the_rules_load_no_torch():
         "b.registry()\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl', 'envpool')))"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=300)
     assert result.stdout.strip() == "[]"
 
 

@@ -131,6 +131,7 @@ def test_passes_check_env_specs(kind):
     check_contract(kind, make_env)
 
 
+@pytest.mark.slow
 def test_parallel_env_rollout():
     env = contract_env("parallel", make_env)
     try:

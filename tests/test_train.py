@@ -83,6 +83,7 @@ def test_multirun_sweep_writes_csv_wandb_and_checkpoints_per_run(sweep_dir):
     assert len(wandb_ids) == 6
 
 
+@pytest.mark.slow
 def test_two_workers_train_and_are_deterministic(tmp_path):
     overrides = [*FAST, *TINY_PPO, "variant=soft", "backend.num_workers=2", "logger=none", "progress=false"]
     runs = [train(compose_cfg(*overrides, "seed=3"), tmp_path / name)[0] for name in ("a", "b")]

@@ -10,6 +10,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import ClassVar
 
 import pytest
 
@@ -51,7 +52,9 @@ def db_trials(path: Path) -> list[tuple[int, str, list[float]]]:
 def tiny_study(tmp_path_factory) -> tuple[Path, str]:
     path = tmp_path_factory.mktemp("study") / "tiny"
     args = study_args(path, 3, "study.n_jobs=2")  # two trials side by side, one CPU each
-    process = subprocess.run([sys.executable, "-m", "safedrive.tune", *args], capture_output=True, text=True)
+    process = subprocess.run(
+        [sys.executable, "-m", "safedrive.tune", *args], capture_output=True, text=True, timeout=900
+    )
     assert process.returncode == 0, process.stderr[-2000:]
     return path, process.stdout
 
@@ -91,12 +94,14 @@ def test_a_trial_killed_with_its_study_resumes_from_its_checkpoint(tmp_path):
     longer = [word for word in TINY if not word.startswith("ppo.total_frames")] + ["ppo.total_frames=5120"]
     command = [sys.executable, "-m", "safedrive.tune", *study_args(path, 1, train=longer)]
     process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    checkpoint, deadline = path / "trials" / "trial_000" / "checkpoint.pt", time.monotonic() + 180
-    while not checkpoint.is_file():
-        assert process.poll() is None and time.monotonic() < deadline, "the study ended before it could be killed"
-        time.sleep(0.1)
-    os.killpg(process.pid, signal.SIGKILL)  # the study and its trial, as a lost machine or a Slurm kill would
-    process.wait()
+    checkpoint, deadline = path / "trials" / "trial_000" / "checkpoint.pt", time.monotonic() + 600
+    try:
+        while not checkpoint.is_file():
+            assert process.poll() is None and time.monotonic() < deadline, "the study ended before it could be killed"
+            time.sleep(0.1)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)  # the study and its trial, as a lost machine or a Slurm kill would
+        process.wait(timeout=300)
     kept = load_checkpoint(checkpoint)["frames"]
     assert db_trials(path)[0][1] == "RUNNING" and 0 < kept < 5120
 
@@ -140,3 +145,76 @@ def test_an_objective_that_no_evaluation_writes_is_refused(tmp_path, capsys):
         "error: final_eval.episodes=0 is not allowed; final_eval.episodes must be > 0 in study.train: "
         "the trials' objectives come from it\n"
     )
+
+
+class InProcessTrial:
+    """Stands in for the study's ``subprocess.Popen`` of a trial: runs the trial's ``safedrive.train`` command in this
+    process (its overrides, the real trainer and its final evaluation), so that the quick loop checks the tune path
+    without starting a process. With ``stops``, the first trials stop after their first checkpoint, as the study's
+    SIGTERM would stop them, and exit with the trainer's code for it."""
+
+    stops = 0
+    commands: ClassVar[list[list[str]]] = []
+
+    def __init__(self, command: list[str], **_: object) -> None:
+        from conftest import compose_cfg
+
+        from safedrive.config.errors import Stopped, Terminated
+        from safedrive.training import recorder, trainer
+
+        InProcessTrial.commands.append(command)
+        assert command[1:3] == ["-m", "safedrive.train"]
+        words = command[3:]
+        run_dir = Path(next(word.split("=", 1)[1] for word in words if word.startswith("hydra.run.dir=")))
+        cfg = compose_cfg(*[word for word in words if not word.startswith("hydra.")])
+        real_record = recorder.Recorder.record
+
+        def record(self: recorder.Recorder, frames: int, metrics: dict) -> None:
+            real_record(self, frames, metrics)
+            if InProcessTrial.stops and self.saved:
+                InProcessTrial.stops -= 1
+                raise Terminated(signal.SIGTERM)
+
+        recorder.Recorder.record = record
+        try:
+            trainer.train(cfg, run_dir)
+            trainer.final_objectives(cfg, run_dir, load_checkpoint(run_dir / "checkpoint.pt"))
+            self.code = 0
+        except Stopped as stop:
+            self.code = stop.exit_code
+        finally:
+            recorder.Recorder.record = real_record
+
+    def wait(self) -> int:
+        return self.code
+
+
+def test_a_stopped_trial_stays_running_and_the_relaunch_resumes_it_in_process(tmp_path, monkeypatch, capsys):
+    """The quick loop's check of the tune path: trials run in this process (``InProcessTrial``)."""
+    from safedrive.tuning import study
+
+    monkeypatch.setattr(study.subprocess, "Popen", InProcessTrial)
+    monkeypatch.setattr(InProcessTrial, "stops", 1)
+    monkeypatch.setattr(InProcessTrial, "commands", [])
+    path = tmp_path / "study"
+    two_batches = [word for word in TINY if not word.startswith("ppo.total_frames")] + ["ppo.total_frames=512"]
+    tune.main(study_args(path, 1, train=two_batches))
+    checkpoint = path / "trials" / "trial_000" / "checkpoint.pt"
+    assert db_trials(path) == [(0, "RUNNING", [])] and load_checkpoint(checkpoint)["frames"] == 256
+    assert (
+        "0 of 1 trials finished, 0 interrupted (resumed from their checkpoints), 1 to start" in capsys.readouterr().out
+    )
+
+    tune.main(study_args(path, 1, train=two_batches))
+    assert (
+        "0 of 1 trials finished, 1 interrupted (resumed from their checkpoints), 0 to start" in capsys.readouterr().out
+    )
+    ((number, state, values),) = db_trials(path)
+    metrics = json.loads((checkpoint.parent / "eval_final.json").read_text())["metrics"]
+    assert (number, state) == (0, "COMPLETE") and values == [
+        metrics["env_return"]["mean"],
+        metrics["collisions_per_100km"]["mean"],
+    ]
+    assert load_checkpoint(checkpoint)["frames"] == 512
+    first, again = InProcessTrial.commands
+    assert first == again  # the interrupted trial's own values, into its own directory
