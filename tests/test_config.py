@@ -185,7 +185,9 @@ def test_resume_refuses_overrides_that_change_results_and_a_foreign_config(tmp_p
 
 @pytest.mark.slow
 def test_compile_needs_a_cxx_compiler_and_says_so(monkeypatch):
-    assert check_command_line(["ppo.compile=true"])  # this machine has one
+    if not any(shutil.which(name) for name in ("g++", "c++", "clang++")):
+        pytest.skip("no C++ compiler on PATH (g++, c++, clang++): ppo.compile=true cannot be allowed here")
+    assert check_command_line(["ppo.compile=true"])
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(ConfigError) as info:
         check_command_line(["ppo.compile=true"])

@@ -110,11 +110,19 @@ def test_a_file_that_is_not_a_checkpoint_gets_one_line(case, tmp_path, recwarn):
     assert not [w for w in recwarn if "torch" in w.filename]  # no warning block above the line
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root reads a file whatever its mode")
-def test_an_unreadable_checkpoint_gets_one_line(tmp_path):
+def test_an_unreadable_checkpoint_gets_one_line(tmp_path, monkeypatch):
+    """The file's open refused, as a mode of 0 refuses it to a user (root reads it whatever its mode, so the refusal
+    is the OS's error, raised by a patched ``Path.open`` for that one path)."""
     path = tmp_path / CHECKPOINT
     save_good(path)
-    path.chmod(0)
+    real_open = Path.open
+
+    def refused(self: Path, *args: object, **kwargs: object) -> object:
+        if self == path:
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(self))
+        return real_open(self, *args, **kwargs)
+
+    monkeypatch.setattr(Path, "open", refused)
     with pytest.raises(ConfigError) as error:
         load_checkpoint(path)
     assert one_line(error, path) == f"cannot read the checkpoint {path}: Permission denied"

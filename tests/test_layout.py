@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import ast
 import functools
-import inspect
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import OmegaConf
 
 import safedrive.policies.rule
 from safedrive.agents.lagrangian import LagrangianAgent
@@ -105,9 +105,35 @@ def test_the_package_inits_the_registry_and_the_rules_load_no_torch():
     assert result.stdout.strip() == "[]"
 
 
-def test_each_variant_builds_with_every_backend_as_checked():
-    for name in registry():
-        assert inspect.isclass(backend_class(name))
+VARIANTS = sorted(path.stem for path in (Path(__file__).parents[1] / "conf" / "variant").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("backend", ["envpool", "gym"])
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_each_variant_builds_and_steps_with_every_backend(variant, backend):
+    """Each variant's env (its transforms on the backend's env) and agent are built from the checked config; the
+    agent's collector policy acts on the env for 3 steps, and the actions it gives are the env's."""
+    import torch
+
+    from safedrive.config.schema import check_config
+    from safedrive.config.variants import build_agent, build_transforms
+    from safedrive.envs.factory import make_env
+
+    extra = ["env.id=highway-fast-v0", "backend.num_workers=1"] if backend == "gym" else ["backend.num_envs=2"]
+    cfg = compose_cfg(f"variant={variant}", f"backend={backend}", "env.config.duration=5", *extra)
+    run = check_config(cfg)
+    assert run.backend.name == backend
+    variant_cfg = OmegaConf.to_container(cfg.variant, resolve=True)
+    env = make_env(OmegaConf.to_container(cfg.env, resolve=True), run.backend, build_transforms(variant_cfg))
+    try:
+        agent = build_agent(variant_cfg)
+        n_actions = env.action_spec.space.n
+        agent.build(env.observation_spec["observation"].shape[-1], n_actions, run.ppo, run.model, torch.device("cpu"))
+        rollout = env.rollout(3, agent.collector_policy, break_when_any_done=False)
+    finally:
+        env.close()
+    assert rollout.shape[-1] == 3 and rollout["action"].min() >= 0 and rollout["action"].max() < n_actions
+    assert {"reward", "done", "collision", "deviation"} <= set(rollout["next"].keys())
 
 
 def test_no_command_imports_another():

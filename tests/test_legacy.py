@@ -74,11 +74,13 @@ def test_a_killed_run_resumes_to_the_rows_the_old_code_wrote(legacy):
         want = [row.split(",") for row in rows]
         assert [frames for frames, _ in got] == [frames for frames, _ in want], tag
         values, old = [float(v) for _, v in got], [float(v) for _, v in want]
-        if tag.startswith("loss/"):
-            # The update's statistics are float reductions whose last digits depend on the CPU's vector kernels:
-            # on an AVX2 machine they differ from the fixture's by 1e-7 after the first resumed update, and one
-            # ratio on the clip boundary moves the clip fraction by 1/4096. Close, not equal.
-            assert values == pytest.approx(old, rel=1e-2, abs=1e-6), tag
+        if tag == "loss/clip_fraction":  # one ratio of the 4,096 of a batch's passes may sit on the clip boundary
+            assert values == pytest.approx(old, rel=0, abs=1 / 4096 + 1e-9), tag
+        elif tag.startswith("loss/"):
+            # The update's statistics are float32 reductions whose last digits depend on the CPU's vector kernels:
+            # on an AVX2 machine they differ from the fixture's by 1e-7 after the first resumed update, and by at most
+            # 3e-5 (the entropy, rel 2e-5) or rel 5e-4 at 1e-6 (the objective) by the end.
+            assert values == pytest.approx(old, rel=1e-4, abs=5e-6), tag
         else:  # what the env and the policy's actions made: exact, so a wrong restore still shows
             assert values == old, tag
     assert load_checkpoint(run / "checkpoint.pt")["complete"]

@@ -64,3 +64,35 @@ def test_welch_and_holm_by_hand():
     assert holm([0.5, 0.001]) == pytest.approx([0.5, 0.002])
     adjusted = holm([0.01, math.nan, 0.04])  # an untested pair neither counts nor gets a p-value
     assert adjusted[0] == pytest.approx(0.02) and math.isnan(adjusted[1]) and adjusted[2] == pytest.approx(0.04)
+
+
+def test_each_evaluation_metric_gets_its_own_interval_by_hand():
+    """``summarize``'s wiring: Student t for means, Wilson for the rates, the delta method for collisions per
+    distance, on 4 episodes at 2 steps a second (distances 100, 110, 200 and 400 m)."""
+    from safedrive.analysis.evaluation import summarize
+
+    episodes = {
+        "env_return": np.array([1.0, 2.0, 3.0, 6.0]),
+        "episode_length": np.array([10.0, 10.0, 20.0, 40.0]),
+        "collisions": np.array([0.0, 1.0, 0.0, 2.0]),
+        "deviations": np.array([0.0, 0.0, 0.0, 1.0]),
+        "speed_sum": np.array([200.0, 220.0, 400.0, 800.0]),
+    }
+    got = summarize(episodes, policy_frequency=2.0)
+    t3 = 3.182446305284263  # t(0.975, 3 degrees of freedom)
+    # env return: mean 3, sample sd sqrt(14 / 3); half-width t3 * sd / 2.
+    half = t3 * (14 / 3) ** 0.5 / 2
+    assert got["env_return"] == pytest.approx((3.0, 3.0 - half, 3.0 + half))
+    # mean speed: [20, 22, 20, 20] m/s, sd 1; distance: mean 202.5 m, sd sqrt(58075 / 3).
+    assert got["mean_speed"] == pytest.approx((20.5, 20.5 - t3 * 0.5, 20.5 + t3 * 0.5))
+    assert got["distance"] == pytest.approx(
+        (202.5, 202.5 - t3 * (58075 / 3) ** 0.5 / 2, 202.5 + t3 * (58075 / 3) ** 0.5 / 2)
+    )
+    # Wilson, z = 1.96: 2 of 4 episodes collide -> [0.1500, 0.8500]; 1 of 4 deviates -> [0.0456, 0.6994].
+    assert got["collision_rate"] == pytest.approx((0.5, 0.15004, 0.84996), abs=1e-5)
+    assert got["deviation_rate"] == pytest.approx((0.25, 0.04558, 0.69936), abs=1e-5)
+    # Delta method: 3 collisions over 810 m, 370.37 per 100 km; residuals c - r d (d in 100 km units).
+    rate = 3 / 810e-5
+    residuals = np.array([0.0, 1.0, 0.0, 2.0]) - rate * np.array([100.0, 110.0, 200.0, 400.0]) * 1e-5
+    se = residuals.std(ddof=1) / (2 * 202.5e-5)
+    assert got["collisions_per_100km"] == pytest.approx((rate, max(0.0, rate - t3 * se), rate + t3 * se))
