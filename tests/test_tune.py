@@ -82,7 +82,8 @@ def test_relaunching_a_finished_study_runs_no_trial_again(tiny_study, capsys):
     stamps = {p: p.stat().st_mtime_ns for p in (path / "trials").glob("*/checkpoint.pt")}
     tune.main(study_args(path, 3))
     assert (
-        "3 of 3 trials finished, 0 interrupted (resumed from their checkpoints), 0 to start" in capsys.readouterr().out
+        "3 of 3 trials finished, 0 interrupted (resumed from their checkpoints), 0 to start"
+        in capsys.readouterr().out
     )
     assert {p: p.stat().st_mtime_ns for p in (path / "trials").glob("*/checkpoint.pt")} == stamps
     assert len(db_trials(path)) == 3
@@ -198,16 +199,18 @@ def test_a_stopped_trial_stays_running_and_the_relaunch_resumes_it_in_process(tm
     monkeypatch.setattr(InProcessTrial, "commands", [])
     path = tmp_path / "study"
     two_batches = [word for word in TINY if not word.startswith("ppo.total_frames")] + ["ppo.total_frames=512"]
-    tune.main(study_args(path, 1, train=two_batches))
+    tune.main(study_args(path, 1, "study.n_jobs=1", train=two_batches))
     checkpoint = path / "trials" / "trial_000" / "checkpoint.pt"
     assert db_trials(path) == [(0, "RUNNING", [])] and load_checkpoint(checkpoint)["frames"] == 256
     assert (
-        "0 of 1 trials finished, 0 interrupted (resumed from their checkpoints), 1 to start" in capsys.readouterr().out
+        "0 of 1 trials finished, 0 interrupted (resumed from their checkpoints), 1 to start; 1 at once"
+        in capsys.readouterr().out
     )
 
-    tune.main(study_args(path, 1, train=two_batches))
+    tune.main(study_args(path, 1, "study.n_jobs=1", train=two_batches))
     assert (
-        "0 of 1 trials finished, 1 interrupted (resumed from their checkpoints), 0 to start" in capsys.readouterr().out
+        "0 of 1 trials finished, 1 interrupted (resumed from their checkpoints), 0 to start; 1 at once"
+        in capsys.readouterr().out
     )
     ((number, state, values),) = db_trials(path)
     metrics = json.loads((checkpoint.parent / "eval_final.json").read_text())["metrics"]
@@ -218,3 +221,19 @@ def test_a_stopped_trial_stays_running_and_the_relaunch_resumes_it_in_process(tm
     assert load_checkpoint(checkpoint)["frames"] == 512
     first, again = InProcessTrial.commands
     assert first == again  # the interrupted trial's own values, into its own directory
+
+
+def test_a_relaunched_study_repeats_no_trial(tmp_path, monkeypatch):
+    """One trial, then a relaunch to three (trials in process): the relaunch's sampler continues, so no two trials
+    share their values (a sampler seeded as at the first launch would draw trial 0's again)."""
+    from safedrive.tuning import study
+
+    monkeypatch.setattr(study.subprocess, "Popen", InProcessTrial)
+    monkeypatch.setattr(InProcessTrial, "commands", [])
+    path = tmp_path / "study"
+    tune.main(study_args(path, 1, "study.n_jobs=1"))  # in process: one trial at a time
+    tune.main(study_args(path, 3, "study.n_jobs=1"))
+    storage = f"sqlite:///{path / 'study.db'}"
+    params = [trial.params for trial in study.optuna.load_study(study_name="driver", storage=storage).trials]
+    assert len(params) == 3 and all(params[i] != params[j] for i in range(3) for j in range(i)), params
+    assert [state for _, state, _ in db_trials(path)] == ["COMPLETE"] * 3

@@ -45,6 +45,22 @@ def trial_dir(spec: StudySpec, number: int) -> Path:
     return spec.path / "trials" / f"trial_{number:03d}"
 
 
+def continued(sampler: dict[str, Any], trials: int) -> dict[str, Any]:
+    """The sampler node of a study relaunched with ``trials`` trials in its storage: its ``seed`` moved on by them,
+    so that the relaunch draws new values (a sampler's random start, and its random fallbacks, replay its seed) and
+    the same storage always gives the same sampler. A node without a seed is left as it is.
+
+    Examples:
+        >>> continued({"_target_": "optuna.samplers.TPESampler", "seed": 0}, 3)
+        {'_target_': 'optuna.samplers.TPESampler', 'seed': 3}
+        >>> continued({"_target_": "optuna.samplers.RandomSampler", "seed": None}, 3)["seed"] is None
+        True
+    """
+    if sampler.get("seed") is None:
+        return sampler
+    return {**sampler, "seed": int(sampler["seed"]) + trials}
+
+
 class Study:
     """One study: its spec, its Optuna study in SQLite, and the trials it still has to run."""
 
@@ -59,6 +75,8 @@ class Study:
             sampler=build(spec.sampler, "study.sampler"),
             load_if_exists=True,
         )
+        if self.optuna.trials:  # a relaunch: a sampler seeded as at the first launch would draw its trials again
+            self.optuna.sampler = build(continued(spec.sampler, len(self.optuna.trials)), "study.sampler")
         self.lock = threading.Lock()
         self.processes: set[subprocess.Popen] = set()
         self.stopping = False
