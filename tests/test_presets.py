@@ -108,3 +108,20 @@ def test_the_swerve_preset_is_the_headline_command_line():
         "variant.agent.teacher.last_ttc",
         "checkpoint.keep_frames",
     }
+
+
+def test_the_safe_driver_preset_is_the_swerve_recipe_stopped_at_400k_with_the_refit_commands_pass():
+    """The one-run recipe: ``driver_kickstart_swerve``'s schedule, stopped where its driver was evaluated (400k
+    frames, the decay at its floor), and the pass ``safedrive.refit`` gives by default as its last phase."""
+    from dataclasses import asdict
+
+    from safedrive.agents.refit import RefitSettings
+
+    recipe = plain(compose_cfg("+experiment=safe_driver"))
+    swerve = flat(plain(compose_cfg("+experiment=driver_kickstart_swerve")))
+    differs = {key: value for key, value in flat(recipe).items() if swerve.get(key) != value}
+    refit = {f"variant.agent.refit.{key}": value for key, value in asdict(RefitSettings()).items()}
+    assert differs == {"ppo.total_frames": 400000, "ppo.lr_frames": 600000, **refit}
+    assert swerve["ppo.total_frames"] == 600000 and swerve["checkpoint.keep_frames"] == [400000]
+    warm, hold, decay = (recipe["variant"]["agent"][k] for k in ("warmup_frames", "kl_hold_frames", "kl_decay_frames"))
+    assert warm + hold + decay == 400000  # the teacher term reaches its floor on the last frame

@@ -8,6 +8,7 @@ lr: 3.0e-4
 # run's frames, linearly (CleanRL's anneal_lr with lr_final 0) or by half a cosine.
 lr_schedule: constant      # constant, linear or cosine
 lr_final: 0.0              # the rate of the last frames of linear and cosine, in [0, lr]
+lr_frames: null            # the frames the schedule spans (null: the run's); more: the run stops short of its end
 gamma: 0.98
 gae_lambda: 0.95           # not in the paper; ours
 clip_epsilon: 0.2

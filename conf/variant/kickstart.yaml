@@ -18,6 +18,8 @@ agent:
   corrections: null          # a corrections.pt of safedrive.hindsight: its states and actions join the teacher term
   corrections_coeff: 1.0     # ... their cross-entropy's weight there
   swerve_weight: 1.0         # the weight of the states where the teacher's last-moment swerve acts (needs last_ttc)
+  refit: null                # the run's last phase: a cloning pass on the aggregated dataset (swerve_weight, epochs,
+                             # lr, minibatch, seed: safedrive.agents.refit.RefitSettings); needs aggregate
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield
     _target_: safedrive.policies.teacher.Teacher
     lanes_count: ${env.config.lanes_count}

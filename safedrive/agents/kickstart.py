@@ -41,7 +41,8 @@ cross-entropy, unweighted). What is deployed and evaluated is the actor alone.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import dataclasses
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -54,13 +55,15 @@ from safedrive.agents.aggregate import Aggregate
 from safedrive.agents.guards import check_loss
 from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches
+from safedrive.agents.refit import RefitSettings, refit
 from safedrive.config.errors import ConfigError
-from safedrive.policies.rule import LANE_LEFT, LANE_RIGHT
+from safedrive.policies.rule import lane_change
 from safedrive.policies.teacher import Teacher
 from transforms._args import (
     BOOLEAN,
     NON_NEGATIVE,
     NON_NEGATIVE_INT,
+    POSITIVE,
     POSITIVE_INT,
     ArgumentError,
     Check,
@@ -117,6 +120,10 @@ class KickstartAgent(PPOAgent):
         corrections_coeff: the corrections' cross-entropy's weight within the teacher term, >= 0.
         swerve_weight: the weight, >= 0, of each teacher-term state where the teacher's last-moment swerve changes
             its action (the others count 1); other than 1, it needs the teacher's ``last_ttc``.
+        refit: the run's last phase, once its frames are collected: a cloning pass of the actor alone on the
+            aggregated dataset (:func:`~safedrive.agents.refit.refit`), with the keys of
+            :class:`~safedrive.agents.refit.RefitSettings` (``swerve_weight``, ``epochs``, ``lr``, ``minibatch``,
+            ``seed``; the others keep their defaults); it needs ``aggregate``. ``None``: no last phase.
     """
 
     def __init__(
@@ -133,6 +140,7 @@ class KickstartAgent(PPOAgent):
         corrections: str | None = None,
         corrections_coeff: float = 1.0,
         swerve_weight: float = 1.0,
+        refit: Mapping[str, Any] | None = None,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
         check("balance", balance, BOOLEAN)
@@ -155,6 +163,7 @@ class KickstartAgent(PPOAgent):
         if swerve_weight != 1.0 and getattr(teacher, "last_ttc", None) is None:
             raise ConfigError("swerve_weight: it weights the teacher's swerves; give the teacher a last_ttc as well")
         self.swerve_weight = float(swerve_weight)
+        self.refit_pass = None if refit is None else refit_settings(refit, aggregate, teacher)
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames, self.kl_hold_frames = float(kl_coeff), kl_decay_frames, kl_hold_frames
         self.frames = 0  # collected and trained on so far
@@ -318,6 +327,23 @@ class KickstartAgent(PPOAgent):
             "optim/lr": self.optimizer.param_groups[0]["lr"],
         }
 
+    @property
+    def finishing(self) -> bool:
+        return self.refit_pass is not None
+
+    def finish(self, step: Callable[[], None] = lambda: None) -> dict[str, Any] | None:
+        """With ``refit``: the cloning pass on the aggregated dataset (``step`` after each minibatch); returns the fit
+        before the pass and after each epoch (:func:`~safedrive.agents.refit.refit`)."""
+        if self.refit_pass is None:
+            return None
+        observation, taught = self.aggregate.observation[: len(self.aggregate)], self.aggregate.labels()
+        return refit(self.actor.train(), self.teacher, observation, taught, self.refit_pass, step)
+
+    def finish_steps(self) -> int:
+        """The minibatches of :meth:`finish` (its progress bar's total)."""
+        settings = self.refit_pass
+        return 0 if settings is None else settings.epochs * -(-len(self.aggregate) // settings.minibatch)
+
     def state_dict(self) -> dict[str, Any]:
         kickstart: dict[str, Any] = {"frames": self.frames}
         if self.aggregate is not None:
@@ -332,9 +358,21 @@ class KickstartAgent(PPOAgent):
         self.gate.warm.fill_(self.warm)
 
 
-def lane_change(action: torch.Tensor) -> torch.Tensor:
-    """Where ``action`` is LANE_LEFT or LANE_RIGHT."""
-    return (action == LANE_LEFT) | (action == LANE_RIGHT)
+def refit_settings(keys: Mapping[str, Any], aggregate: int | None, teacher: Teacher) -> RefitSettings:
+    """The ``refit`` node as :class:`~safedrive.agents.refit.RefitSettings`, each key checked (``refit.<key>``)."""
+    fields = sorted(item.name for item in dataclasses.fields(RefitSettings))
+    node = Check(lambda value: isinstance(value, Mapping) and set(value) <= set(fields), f"null or a node of {fields}")
+    check("refit", keys, node)
+    rules = {"swerve_weight": NON_NEGATIVE, "epochs": POSITIVE_INT, "lr": POSITIVE, "minibatch": POSITIVE_INT}
+    for name, rule in {**rules, "seed": NON_NEGATIVE_INT}.items():
+        if name in keys:
+            check(f"refit.{name}", keys[name], rule)
+    if aggregate is None:
+        raise ConfigError("refit: the pass trains on the aggregated dataset; give aggregate as well")
+    settings = RefitSettings(**dict(keys))
+    if settings.swerve_weight != 1.0 and getattr(teacher, "last_ttc", None) is None:
+        raise ConfigError("refit.swerve_weight: it weights the teacher's swerves; give the teacher a last_ttc as well")
+    return settings
 
 
 def load_corrections(path: Path) -> dict[str, torch.Tensor]:

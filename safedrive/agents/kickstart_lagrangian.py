@@ -38,6 +38,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         corrections: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         corrections_coeff: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         swerve_weight: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
+        refit: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
     def __init__(
@@ -58,6 +59,7 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         corrections: str | None = None,
         corrections_coeff: float = 1.0,
         swerve_weight: float = 1.0,
+        refit: Mapping[str, Any] | None = None,
     ) -> None:
         KickstartAgent.__init__(
             self,
@@ -73,5 +75,6 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
             corrections,
             corrections_coeff,
             swerve_weight,
+            refit,
         )
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

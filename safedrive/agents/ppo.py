@@ -166,6 +166,20 @@ class PPOAgent:
         that the batch was collected and trained on with the same ones)."""
         update_norms([m for m in self.modules.values() if isinstance(m, torch.nn.Module)], data["observation"])
 
+    @property
+    def finishing(self) -> bool:
+        """Whether the agent has a last phase once the run's frames are collected (:meth:`finish`); PPO has none."""
+        return False
+
+    def finish(self, step: Callable[[], None] = lambda: None) -> dict[str, Any] | None:
+        """The last phase (an agent with one says so in :attr:`finishing`), ``step`` called as it goes; returns its
+        record, which the run keeps in ``finish.json``."""
+        return None
+
+    def finish_steps(self) -> int:
+        """The steps :meth:`finish` calls ``step`` for: its progress bar's total."""
+        return 0
+
     def state_dict(self) -> dict[str, Any]:
         return {name: module.state_dict() for name, module in self.modules.items()}
 

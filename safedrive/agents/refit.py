@@ -22,9 +22,9 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.agents.kickstart import lane_change
 from safedrive.agents.models import policy_logits
 from safedrive.config.errors import ConfigError
+from safedrive.policies.rule import lane_change
 
 CHUNK = 20000  # states per forward pass when measuring
 

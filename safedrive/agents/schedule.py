@@ -40,8 +40,10 @@ class LearningRate:
 
     @classmethod
     def of(cls, ppo: Any) -> LearningRate:
-        """The ``ppo`` config group's schedule, over its planned frames."""
-        return cls(float(ppo.lr), float(ppo.lr_final), str(ppo.lr_schedule), int(ppo.planned_frames))
+        """The ``ppo`` config group's schedule, over ``ppo.lr_frames`` (null: the run's planned frames). A run of
+        fewer frames than that stops partway along the schedule, as a longer run's snapshot at its frames would."""
+        frames = ppo.planned_frames if ppo.lr_frames is None else ppo.lr_frames
+        return cls(float(ppo.lr), float(ppo.lr_final), str(ppo.lr_schedule), int(frames))
 
     def __call__(self, frames: int) -> float:
         progress = min(max(frames / self.total, 0.0), 1.0)

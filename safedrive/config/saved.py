@@ -2,9 +2,9 @@
 
 Runs written before safedrive's modules moved into sub-packages name their agent and their shield's rule by the
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
-before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``, a kickstart
-agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor``, ``corrections`` and ``swerve_weight``,
-``env.charge_lane_changes`` and ``seed_blocks`` trained without them.
+before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``,
+``ppo.lr_frames``, a kickstart agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor``, ``corrections``,
+``swerve_weight`` and ``refit``, ``env.charge_lane_changes`` and ``seed_blocks`` trained without them.
 :func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
 so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
 
@@ -13,7 +13,7 @@ so that old runs still evaluate, resume and report; every reader of a saved conf
 >>> upgrade({"model": {"hidden_sizes": [128, 64], "activation": "relu", "obs_norm": False}})["model"]["name"]
 'mlp'
 >>> upgrade({"ppo": {"lr": 0.001}})["ppo"]
-{'lr': 0.001, 'lr_schedule': 'constant', 'lr_final': 0.0}
+{'lr': 0.001, 'lr_schedule': 'constant', 'lr_final': 0.0, 'lr_frames': None}
 >>> upgrade({"model": {"name": "attention", "heads": 2}})["model"]
 {'closing': False, 'name': 'attention', 'heads': 2}
 >>> kickstart = {"_target_": "safedrive.agents.kickstart.KickstartAgent"}
@@ -60,8 +60,10 @@ OLD_KICKSTART = {
     "corrections": None,
     "corrections_coeff": 1.0,
     "swerve_weight": 1.0,
+    "refit": None,
 }
 OLD_ENV = {"charge_lane_changes": False}
+OLD_PPO_FRAMES = {"lr_frames": None}  # the schedule over the run's own frames
 OLD_TOP = {"seed_blocks": False}  # the training envs seeded with seed + frames
 KICKSTART_AGENTS = ("safedrive.agents.kickstart.", "safedrive.agents.kickstart_lagrangian.")
 
@@ -77,6 +79,8 @@ def upgrade(config: Any) -> Any:
         config = {**config, "model": {**config["model"], **OLD_MODEL}}
     if isinstance(config, Mapping) and isinstance(config.get("ppo"), Mapping) and "lr_schedule" not in config["ppo"]:
         config = {**config, "ppo": {**config["ppo"], **OLD_PPO}}
+    if isinstance(config, Mapping) and isinstance(config.get("ppo"), Mapping):
+        config = {**config, "ppo": {**config["ppo"], **OLD_PPO_FRAMES, **config["ppo"]}}
     if isinstance(config, Mapping) and isinstance(config.get("model"), Mapping):
         config = {**config, "model": {**OLD_MODEL_CLOSING, **config["model"]}}
     if isinstance(config, Mapping) and isinstance(config.get("env"), Mapping):

@@ -29,7 +29,7 @@ from safedrive.config.rules import check_table, require
 from safedrive.envs.backend import Backend, registry
 from safedrive.envs.highway import DEVIATION_MODES
 from safedrive.envs.ranges import check_highway_config
-from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT_OPEN_LOW, Number, OneOf
+from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT_OPEN_LOW, Number, OneOf, Optional
 
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
 ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these
@@ -87,6 +87,7 @@ PPO_RANGES = {
     "loss_critic_type": OneOf(("l1", "l2", "smooth_l1")),
     "lr_schedule": OneOf(SCHEDULES),
     "lr_final": NON_NEGATIVE,
+    "lr_frames": Optional(POSITIVE_INT),
 }
 
 
@@ -103,6 +104,7 @@ class PPOConfig:
     lr: float = MISSING
     lr_schedule: str = MISSING
     lr_final: float = MISSING
+    lr_frames: int | None = None
     gamma: float = MISSING
     gae_lambda: float = MISSING
     clip_epsilon: float = MISSING

@@ -32,6 +32,11 @@ LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER = (
 OCCUPIES = (LANE_WIDTH + VEHICLE_WIDTH) / 2
 
 
+def lane_change(action: torch.Tensor) -> torch.Tensor:
+    """Where ``action`` is LANE_LEFT or LANE_RIGHT."""
+    return (action == LANE_LEFT) | (action == LANE_RIGHT)
+
+
 class RulePolicy(nn.Module):
     """Keep speed; on a short time to collision ahead change to a clear adjacent lane, else brake.
 

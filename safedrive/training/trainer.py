@@ -39,6 +39,7 @@ from safedrive.training.resources import cpu_budget
 from safedrive.training.snapshots import keep_snapshots
 
 log = logging.getLogger(__name__)
+FINISH = "finish.json"  # the record of an agent's last phase
 
 
 def seed_everything(seed: int) -> None:
@@ -211,27 +212,57 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
         set_rng_state(state["rng"])
         log.info("resuming %s from %d frames", run_dir, frames)
 
-    # Collector, loggers (CSV and offline wandb in the run directory) and the recorder between them.
-    collector = make_collector(env_fn, agent.collector_policy, run, device, frames)
+    # Collector (none once the frames are in: a job stopped in the last phase), loggers (CSV and offline wandb in
+    # the run directory) and the recorder between them.
+    planned, per_batch = run.ppo.planned_frames, run.ppo.frames_per_batch
+    collector = make_collector(env_fn, agent.collector_policy, run, device, frames) if frames < planned else None
     run_name = f"{run.variant.name}_seed{run.seed}"
     logger = make_logger(config["logger"], run_dir, run_name, config)
     if history:
         log.info("re-logged %d rows that the loggers lacked", repair_logs(run_dir, history, logger))
-    planned, per_batch = run.ppo.planned_frames, run.ppo.frames_per_batch
     log.info(
         "collecting %d frames: ppo.total_frames=%d in whole batches of %d", planned, run.ppo.total_frames, per_batch
     )
 
     def save(at: int, rows: list, complete: bool) -> None:
-        save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=complete)
+        done = complete and not agent.finishing  # a run with a last phase is complete after it
+        save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=done)
 
     snapshots = partial(keep_snapshots, run_dir, keep_frames=run.checkpoint.keep_frames)
     recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames, snapshots)
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
     try:
-        batches(collector, agent, LearningRate.of(run.ppo), recorder, progress, frames, run_dir)
+        if collector is not None:
+            batches(collector, agent, LearningRate.of(run.ppo), recorder, progress, frames, run_dir)
     finally:
         progress.close()
-        collector.shutdown()
+        if collector is not None:
+            collector.shutdown()
         logger.close()
+    if agent.finishing:
+        last_phase(
+            agent,
+            run,
+            run_dir,
+            lambda: save_checkpoint(
+                run_dir / CHECKPOINT, agent.state_dict(), config, planned, history=recorder.rows, complete=True
+            ),
+        )
     return recorder.new
+
+
+def last_phase(agent: Any, run: Config, run_dir: Path, save: Callable[[], None]) -> None:
+    """The agent's last phase once the frames are collected (the kickstart agent's refit pass), its record in
+    ``finish.json``, then the complete checkpoint. A stop in it keeps the checkpoint of the last batch, from which
+    the resumed job runs the whole phase again: it is deterministic, so it ends as an unbroken run's does."""
+    planned = run.ppo.planned_frames
+    log.info("last phase: %s", type(agent).__name__)
+    bar = tqdm(total=agent.finish_steps(), unit="step", desc="last phase", disable=not run.progress)
+    try:
+        record = agent.finish(bar.update)
+    except (KeyboardInterrupt, Terminated) as stop:
+        raise Stopped(getattr(stop, "signum", signal.SIGINT), planned, planned, run_dir) from None
+    finally:
+        bar.close()
+    (run_dir / FINISH).write_text(json.dumps(record, indent=2))
+    save()
