@@ -42,6 +42,9 @@ from safedrive.analysis.evaluation import (
     deployed_transforms,
     evaluate_rule,
     evaluate_run,
+    fuller,
+    result_name,
+    setup_name,
     summarize,
     table,
 )
@@ -143,15 +146,23 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     args = parse_args(argv)
     setup = EvalSetup(**{key: value for key, value in vars(args).items() if key not in ("path", "rule")})
     try:
-        if args.rule:
-            results = [evaluate_rule(args.path, setup)]
-        else:
-            results = [evaluate_run(run, setup) for run in checked_runs(args.path)]
+        runs = [args.path] if args.rule else checked_runs(args.path)
+        name = result_name(args.backend, args.stochastic) if args.rule else setup_name(setup)
+        for run in runs:
+            held = fuller(run / name, args.episodes)
+            if held is not None:
+                print(
+                    f"replacing {run / name} ({held} episodes) with an evaluation of {args.episodes}", file=sys.stderr
+                )
+        results = [evaluate_rule(args.path, setup)] if args.rule else [evaluate_run(run, setup) for run in runs]
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     print(f"{args.episodes} episodes per run, {results[0]['policy']} policy, {args.backend} backend, seed {args.seed}")
     print(table(results))
+    for run, result in zip(runs, results, strict=True):
+        videos = f"; videos in {run / 'videos'}" if result.get("videos") else ""
+        print(f"wrote {run / name}{videos}")
     return results
 
 

@@ -138,3 +138,23 @@ def test_bad_input_is_one_line_naming_what_is_missing_and_where(case, evaluated_
     assert info.value.code == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: ") and "\n" not in err and expected in err, err
+
+
+def test_each_evaluation_names_its_file_and_a_shorter_one_says_what_it_replaces(tmp_path, capsys):
+    from conftest import TINY_ENVPOOL, compose_cfg
+
+    from safedrive.analysis.evaluation import EvalSetup, setup_name
+    from safedrive.training.trainer import train
+
+    run = tmp_path / "run"
+    train(compose_cfg(*TINY_ENVPOOL, "logger=none"), run)
+    main([str(run), "--episodes", "4", "--num-envs", "2"])
+    out, err = capsys.readouterr()
+    assert out.strip().splitlines()[-1] == f"wrote {run / 'eval.json'}" and "replacing" not in err
+    main([str(run), "--episodes", "2", "--num-envs", "2"])
+    out, err = capsys.readouterr()
+    assert err.splitlines()[0] == f"replacing {run / 'eval.json'} (4 episodes) with an evaluation of 2"
+    assert json.loads((run / "eval.json").read_text())["episodes"] == 2
+    # A video run (gym backend) keeps its result apart from the full evaluation's.
+    assert setup_name(EvalSetup(episodes=2, backend="gym", video=1)) == "eval_gym_video.json"
+    assert setup_name(EvalSetup(episodes=2, video=1)) == "eval_video.json"

@@ -145,19 +145,39 @@ def measure(
     }
 
 
-def result_name(backend: str, stochastic: bool, bare: bool = False) -> str:
+def result_name(backend: str, stochastic: bool, bare: bool = False, video: bool = False) -> str:
     """``eval.json``; ``eval_stochastic.json`` for the sampling policy; ``eval_<backend>*.json`` on a backend other
-    than the default (``eval_gym.json``); ``eval_bare*.json`` for the agent without its shield."""
+    than the default (``eval_gym.json``); ``eval_bare*.json`` for the agent without its shield; ``eval*_video.json``
+    for an evaluation that records videos (a short one, kept apart from the full evaluation).
+
+    Examples:
+        >>> result_name("envpool", False), result_name("gym", True, bare=True), result_name("gym", False, video=True)
+        ('eval.json', 'eval_bare_gym_stochastic.json', 'eval_gym_video.json')
+    """
     on = "" if backend == DEFAULT_BACKEND else f"_{backend}"
-    parts = ("_bare" if bare else "", on, "_stochastic" if stochastic else "")
+    parts = ("_bare" if bare else "", on, "_stochastic" if stochastic else "", "_video" if video else "")
     return "eval" + "".join(parts) + ".json"
 
 
-def write_result(out_dir: Path, result: dict[str, Any], stochastic: bool, name: str | None = None) -> None:
-    name = name or result_name(result["backend"], stochastic, bool(result.get("bare")))
+def setup_name(args: EvalSetup) -> str:
+    """The result file of an evaluation ``args``: its ``name``, or :func:`result_name`'s."""
+    return args.name or result_name(args.backend, args.stochastic, args.bare, bool(args.video))
+
+
+def write_result(out_dir: Path, result: dict[str, Any], name: str) -> None:
     tmp = out_dir / f".{name}.tmp"
     tmp.write_text(json.dumps(result, indent=1))
     tmp.replace(out_dir / name)
+
+
+def fuller(path: Path, episodes: int) -> int | None:
+    """The episodes of the result at ``path`` where it holds more than ``episodes`` (one that a new evaluation of
+    ``episodes`` would replace), else None."""
+    try:
+        held = int(json.loads(path.read_text())["episodes"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return held if held > episodes else None
 
 
 def evaluate_run(run_dir: Path, args: EvalSetup) -> dict[str, Any]:
@@ -187,7 +207,7 @@ def evaluate_run(run_dir: Path, args: EvalSetup) -> dict[str, Any]:
         result["videos"] = [str(path) for path in videos]
         if cfg["logger"].get("wandb"):
             log_videos_to_wandb(run_dir, videos, result["metrics"], step=state["frames"])
-    write_result(run_dir, result, args.stochastic, args.name)
+    write_result(run_dir, result, setup_name(args))
     return result
 
 
@@ -219,7 +239,7 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     if own_shield:
         meta["last_ttc"] = args.last_ttc
     result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
-    write_result(out_dir, result, args.stochastic)
+    write_result(out_dir, result, result_name(args.backend, args.stochastic))
     return result
 
 
