@@ -158,3 +158,17 @@ def test_each_evaluation_names_its_file_and_a_shorter_one_says_what_it_replaces(
     # A video run (gym backend) keeps its result apart from the full evaluation's.
     assert setup_name(EvalSetup(episodes=2, backend="gym", video=1)) == "eval_gym_video.json"
     assert setup_name(EvalSetup(episodes=2, video=1)) == "eval_video.json"
+
+
+@pytest.mark.slow
+def test_the_renderer_starts_without_printing_on_a_machine_without_sound_or_a_session():
+    """Before a video, :func:`quiet_renderer`: pygame's start prints no ALSA or XDG_RUNTIME_DIR complaint (a fresh
+    interpreter, since SDL starts once per process)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("SDL_", "XDG_RUNTIME_DIR"))}
+    code = "from safedrive.analysis.video import quiet_renderer; quiet_renderer(); import pygame; pygame.init()"
+    result = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0 and "XDG_RUNTIME_DIR" not in result.stderr and "ALSA" not in result.stderr

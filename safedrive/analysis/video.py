@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -31,11 +32,19 @@ class FrameRecorder:
         self.frames.append(np.asarray(self.env.render()))
 
 
+def quiet_renderer() -> None:
+    """SDL's dummy audio and video drivers, unless the user chose others: highway-env renders off screen and plays no
+    sound, and SDL's default drivers print ALSA's and XDG_RUNTIME_DIR's complaints on a machine without them."""
+    os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+
 def record_videos(
     cfg: Mapping[str, Any], actor: Any, count: int, seed: int, out_dir: Path, stochastic: bool = False
 ) -> list[Path]:
     """Writes ``count`` episodes of ``actor`` on the plain task to ``out_dir/episode_<j>.mp4`` (seed ``seed + j``)."""
     out_dir.mkdir(parents=True, exist_ok=True)
+    quiet_renderer()
     env = make_env(cfg["env"], GymBackend.evaluation(1), render_mode="rgb_array")
     raw = env.base_env._env.unwrapped
     paths = []
