@@ -181,6 +181,16 @@ def closing_line(run_dir: Path, state: dict[str, Any]) -> str:
     return f"{run_dir}: {state['frames']} frames, {said}; evaluate: python -m safedrive.evaluate {run_dir}"
 
 
+def start_job(run: Config, cpus: int | None) -> torch.device:
+    """Seeds the RNGs and caps torch's threads for the job; returns its device."""
+    seed_everything(run.seed)
+    torch.set_num_threads(run.torch_threads)
+    log.info(
+        "threads: torch %d, env %d (a budget of %s CPUs per job)", run.torch_threads, run.backend.env_threads, cpus
+    )
+    return resolve_device(run.device)
+
+
 def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[str, float]]:
     """Runs one training job (or continues it from ``run_dir``'s checkpoint); returns its new metric rows."""
     run, config = job_config(cfg, cpus or cpu_budget(None))
@@ -190,12 +200,7 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
         return []
     run_dir.mkdir(parents=True, exist_ok=True)
     OmegaConf.save(config, run_dir / "config.yaml")
-    seed_everything(run.seed)
-    torch.set_num_threads(run.torch_threads)
-    device = resolve_device(run.device)
-    log.info(
-        "threads: torch %d, env %d (a budget of %s CPUs per job)", run.torch_threads, run.backend.env_threads, cpus
-    )
+    device = start_job(run, cpus)
 
     # Env: highway-env with the safety signals and the variant's transforms.
     env_fn = partial(make_env, config["env"], run.backend, build_transforms(config["variant"]))
@@ -225,11 +230,13 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
     )
 
     def save(at: int, rows: list, complete: bool) -> None:
-        done = complete and not agent.finishing  # a run with a last phase is complete after it
-        save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=done)
+        save_checkpoint(run_dir / CHECKPOINT, agent.state_dict(), config, at, history=rows, complete=complete)
+
+    def save_batch(at: int, rows: list, complete: bool) -> None:
+        save(at, rows, complete and not agent.finishing)  # a run with a last phase is complete after it
 
     snapshots = partial(keep_snapshots, run_dir, keep_frames=run.checkpoint.keep_frames)
-    recorder = Recorder(save, logger, run.checkpoint.every_frames, planned, history, frames, snapshots)
+    recorder = Recorder(save_batch, logger, run.checkpoint.every_frames, planned, history, frames, snapshots)
     progress = tqdm(total=planned, initial=frames, unit="frames", desc=run_name, disable=not run.progress)
     try:
         if collector is not None:
@@ -240,14 +247,7 @@ def train(cfg: DictConfig, run_dir: Path, cpus: int | None = None) -> list[dict[
             collector.shutdown()
         logger.close()
     if agent.finishing:
-        last_phase(
-            agent,
-            run,
-            run_dir,
-            lambda: save_checkpoint(
-                run_dir / CHECKPOINT, agent.state_dict(), config, planned, history=recorder.rows, complete=True
-            ),
-        )
+        last_phase(agent, run, run_dir, partial(save, planned, recorder.rows, True))
     return recorder.new
 
 
