@@ -120,3 +120,38 @@ def test_its_student_before_the_pass_is_the_longer_schedules_snapshot(unbroken, 
     assert_same_state(snapshot["policy"], before["policy"], "policy")
     assert_same_state(snapshot["kickstart"], before["kickstart"], "kickstart")
     assert without_clock(snapshot["history"]) == without_clock(before["history"])
+
+
+@pytest.mark.slow
+def test_a_kill_in_the_refit_resumes_to_the_unbroken_runs_driver(tmp_path):
+    """SIGKILL once the job's log says its last phase started (a pass of 400 epochs, so that the kill lands in it),
+    then a new job in the directory: it ends with the driver of an unbroken run of the same config."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    longer = [
+        *[word for word in TINY if not word.startswith("variant.agent.refit.epochs")],
+        "variant.agent.refit.epochs=400",
+    ]
+    run = tmp_path / "killed"
+    command = [sys.executable, "-m", "safedrive.train", *longer, f"hydra.run.dir={run}"]
+    process = subprocess.Popen(command, env={**os.environ, "WANDB_SILENT": "true"}, stdout=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    try:
+        while "last phase" not in ((run / "train.log").read_text() if (run / "train.log").is_file() else ""):
+            assert process.poll() is None and time.monotonic() < deadline, "the job ended before its last phase"
+            time.sleep(0.05)
+        time.sleep(0.5)
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait(timeout=600)
+    kept = load_checkpoint(run / "checkpoint.pt")
+    assert kept["frames"] == 256 and not kept["complete"] and not (run / FINISH).exists()
+    train(compose_cfg(*longer), run)
+    train(compose_cfg(*longer), tmp_path / "unbroken")
+    ends = [load_checkpoint(path / "checkpoint.pt") for path in (tmp_path / "unbroken", run)]
+    assert ends[1]["complete"] and len(json.loads((run / FINISH).read_text())["epochs"]) == 400
+    assert_same_state(ends[0]["policy"], ends[1]["policy"], "policy")
