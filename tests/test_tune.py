@@ -82,8 +82,7 @@ def test_relaunching_a_finished_study_runs_no_trial_again(tiny_study, capsys):
     stamps = {p: p.stat().st_mtime_ns for p in (path / "trials").glob("*/checkpoint.pt")}
     tune.main(study_args(path, 3))
     assert (
-        "3 of 3 trials finished, 0 interrupted (resumed from their checkpoints), 0 to start"
-        in capsys.readouterr().out
+        "3 of 3 trials finished, 0 interrupted (resumed from their checkpoints), 0 to start" in capsys.readouterr().out
     )
     assert {p: p.stat().st_mtime_ns for p in (path / "trials").glob("*/checkpoint.pt")} == stamps
     assert len(db_trials(path)) == 3

@@ -1,5 +1,5 @@
 # @package _global_
-# The teacher-guided driver with an earlier teacher (docs/safety/driver.md#an-earlier-teacher): driver_kickstart,
+# The teacher-guided driver with an earlier teacher (docs/safety/driver.md#the-ablation): driver_kickstart,
 # with a teacher that changes to a clear lane where the rule at a time to collision of 20 s would, and brakes
 # elsewhere, behind the shield (TTC 8 s); and with the teacher term held at a weight of 50 after the warm start, so
 # that the teacher labels every state the policy visits and PPO's own term weighs little. That teacher gets 9.0

@@ -1,5 +1,5 @@
 # @package _global_
-# The headline teacher-guided driver (docs/safety/driver.md#a-last-moment-swerve): driver_kickstart_dagger with
+# The headline teacher-guided driver (docs/safety/driver.md#the-recipe): driver_kickstart_dagger with
 # the lane-change charge, 600k frames at a cosine rate, the teacher term held at 50 for 200k frames after the warm
 # start and then decaying over 100k frames to a floor of 5 on every state, and a teacher that swerves to a lane
 # free ahead where the time to collision ahead is under 1.5 s. It is evaluated at 400k frames, where the decay

@@ -1,5 +1,5 @@
 # @package _global_
-# The best from-scratch driver (docs/safety/driver.md#from-scratch-again), with no teacher at any point: the driver
+# The best from-scratch driver (docs/safety/driver.md#from-scratch), with no teacher at any point: the driver
 # PPO settings, ego-attention with observation normalisation and each vehicle's closing rate (model.closing), a
 # longer horizon (gamma 0.95, about 20 s against the driver's 6 s), and 600k frames with the learning rate falling
 # to 0 by half a cosine, which steadied the swings from batch to batch of a constant rate over long runs.

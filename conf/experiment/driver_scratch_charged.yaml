@@ -1,5 +1,5 @@
 # @package _global_
-# The best from-scratch driver (docs/safety/driver.md#a-lane-change-charge), with no teacher at any point:
+# The best from-scratch driver (docs/safety/driver.md#from-scratch), with no teacher at any point:
 # driver_scratch with each lane-change action charged in the training reward (env.charge_lane_changes), at
 # lane_change_reward -0.2 on highway-env's scale: 0.05 a change once normalised, four times Table 1's -0.05.
 # Most of driver_scratch's crashes are other cars running into it just after a lane change, most often into a

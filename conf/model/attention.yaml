@@ -8,7 +8,7 @@ heads: 2                   # attention heads (a divisor of the last embedding wi
 depth: 1                   # attention layers, each added to the ego's query
 hidden_sizes: [64, 64]     # the head MLP after the attention
 # Append each vehicle row's closing rate, an inverse time to collision in 1/s (the closing speed over the bumper
-# gap along the road), to its features before the embedding (ours; docs/safety/driver.md#a-closing-rate-feature).
+# gap along the road), to its features before the embedding (ours; docs/safety/driver.md#levers-measured-not-to-help).
 closing: false
 activation: relu
 # Standardise each feature by running statistics over all vehicle rows (one set of statistics per feature).

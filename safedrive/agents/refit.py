@@ -9,7 +9,7 @@ PPO term pulls against it; the critic is not touched, nor the observation statis
 The swerves are 5 to 7 states in 10,000: in training, with the floor of the teacher term and PPO's own loss, a
 student agrees with its teacher on 99.4% of its states and on 10% to 38% of the swerves. A pass with them
 weighted teaches them, at the price of more lane changes where the teacher keeps its lane
-(docs/safety/driver.md#a-weight-on-the-swerves). :func:`fit` measures both.
+(docs/safety/driver.md#the-ablation). :func:`fit` measures both.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ class RefitSettings:
 
     Three epochs at 3e-5 were chosen over one at 1e-4 on held-out evaluation episodes (eval seeds 777 and 2024):
     closer to the teacher over five students, and less spread between them
-    (docs/safety/driver.md#a-slower-pass-chosen-on-held-out-episodes)."""
+    (docs/safety/driver.md#the-pass-chosen-on-held-out-episodes)."""
 
     swerve_weight: float = 100.0
     epochs: int = 3
