@@ -1,7 +1,8 @@
 """The fast backend: EnvPool's C++ port of highway-env, ``num_envs`` envs in the training process.
 
 About 2,000 or more steps/s per thread. This module maps a highway-env ``config`` onto EnvPool's keywords and
-checks it (:mod:`._envpool_config`); it imports neither EnvPool nor TorchRL (the env is :mod:`._envpool_env`).
+checks it (:mod:`._envpool_config`); it imports neither EnvPool nor TorchRL (the env is :mod:`._envpool_env`), except
+inside :func:`raw_pool`.
 """
 
 from __future__ import annotations
@@ -9,13 +10,17 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from omegaconf import MISSING
 
 from safedrive.config.rules import check_table
 from safedrive.envs.backends._envpool_config import envpool_kwargs
 from transforms._args import AT_LEAST_ONE
+
+if TYPE_CHECKING:
+    import numpy as np
+    import torch
 
 
 @dataclass
@@ -76,6 +81,27 @@ class EnvPoolBackend:
         return Collector(
             env_fn, policy, trust_policy=True, auto_register_policy_transforms=False, track_traj_ids=False, **common
         )
+
+
+def raw_pool(env_id: str, config: Mapping[str, Any], seed: int) -> tuple[Any, Callable[[np.ndarray], torch.Tensor]]:
+    """One EnvPool env of a highway-env ``config``, seeded ``seed``, unwrapped: for tools that read its vehicles with
+    the pool's ``debug_states`` (:mod:`safedrive.analysis.twin`).
+
+    Returns:
+        The pool (EnvPool's gymnasium API, ``num_envs=1``), and the map from its raw observation (``[1, V, 5]``) to
+        the flat ``observation`` (``[1, 7 V]``) that this backend gives a policy.
+    """
+    import envpool
+    import torch
+
+    from safedrive.envs.backends._envpool_env import add_headings
+
+    pool = envpool.make_gymnasium(env_id, num_envs=1, num_threads=1, seed=seed, **envpool_kwargs(env_id, config))
+
+    def observation(raw: np.ndarray) -> torch.Tensor:
+        return add_headings(torch.from_numpy(raw)).flatten(-2, -1)
+
+    return pool, observation
 
 
 BACKEND = EnvPoolBackend
