@@ -31,7 +31,7 @@ NAMED = {
     "env": {"charge_lane_changes": False},
     "variant": {"name": "baseline"},
     "model": {"name": "mlp", "closing": False},
-    "ppo": {"lr_schedule": "constant"},
+    "ppo": {"lr_schedule": "constant", "lr_frames": None},
 }
 CONFIG = {key: NAMED.get(key, {}) for key in CONFIG_KEYS} | {"seed": 1, "seed_blocks": True}
 

@@ -33,10 +33,11 @@ class FrameRecorder:
 
 
 def quiet_renderer() -> None:
-    """SDL's dummy audio and video drivers, unless the user chose others: highway-env renders off screen and plays no
-    sound, and SDL's default drivers print ALSA's and XDG_RUNTIME_DIR's complaints on a machine without them."""
+    """SDL's dummy audio driver and its offscreen video driver, unless the user chose others: highway-env plays no
+    sound and renders to a surface, and SDL's default drivers print ALSA's and XDG_RUNTIME_DIR's complaints on a
+    machine without sound or a desktop session. (Its ``dummy`` video driver would render blank frames.)"""
     os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    os.environ.setdefault("SDL_VIDEODRIVER", "offscreen")
 
 
 def record_videos(
