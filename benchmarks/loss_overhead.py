@@ -29,7 +29,7 @@ from tensordict import TensorDict
 from torch.distributions import Categorical
 from torchrl.objectives import ClipPPOLoss
 
-from safedrive.agents.models import make_actor, make_critic
+from safedrive.models.networks import make_actor, make_critic
 from safedrive.agents.ppo import ppo_loss
 from safedrive.config.cli import composed
 

@@ -29,7 +29,7 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
-from safedrive.agents.models import make_actor
+from safedrive.models.networks import make_actor
 from safedrive.config.cli import CONF_DIR
 from safedrive.config.schema import check_config
 from safedrive.envs.backends._envpool_config import envpool_kwargs

@@ -30,13 +30,13 @@ from tensordict import TensorDict
 
 from safedrive.analysis.avoidable import Policy, crash_search, summary
 from safedrive.analysis.stats import wilson_ci
+from safedrive.common.errors import ConfigError, OneLineParser
+from safedrive.config.checkpoint import CHECKPOINT, checked_runs
 from safedrive.config.cli import composed
-from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.saved import load_saved
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
-from safedrive.training.checkpoint import CHECKPOINT, checked_runs
 
 OUT = "avoidable.json"
 

@@ -48,12 +48,12 @@ from safedrive.analysis.evaluation import (
     summarize,
     table,
 )
-from safedrive.config.errors import ConfigError, OneLineParser
+from safedrive.common.errors import ConfigError, OneLineParser
+from safedrive.config.checkpoint import checked_runs
 from safedrive.config.schema import SEED_LIMIT
 from safedrive.envs.backend import registry
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.teacher import SIDES
-from safedrive.training.checkpoint import checked_runs
 
 __all__ = ["deployed_transforms", "main", "summarize", "table"]
 

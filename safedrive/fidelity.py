@@ -30,8 +30,8 @@ from omegaconf import OmegaConf
 
 from safedrive.analysis.episodes import run_episodes
 from safedrive.analysis.stats import mean_ci
+from safedrive.common.errors import ConfigError, OneLineParser
 from safedrive.config.cli import composed
-from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.envs.backend import Backend
 from safedrive.envs.backends.envpool import EnvPoolBackend
 from safedrive.envs.backends.gym import GymBackend

@@ -38,8 +38,8 @@ from safedrive.analysis.learning import has_curves, learning_section, read_refer
 from safedrive.analysis.runs import Run, load_runs
 from safedrive.analysis.shared import shared_section
 from safedrive.analysis.stats import holm, mean_ci, welch_p
+from safedrive.common.errors import ConfigError, OneLineParser
 from safedrive.config.cli import composed
-from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.resume import not_results
 from safedrive.config.saved import flat, load_saved
 

@@ -32,11 +32,11 @@ from hydra.utils import instantiate
 from omegaconf import OmegaConf
 
 from safedrive.analysis.hindsight import Correction, correct, summary
+from safedrive.common.errors import ConfigError, OneLineParser
+from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.config.cli import composed
-from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.envs.backends._envpool_config import envpool_kwargs
 from safedrive.policies.reference import GreedyPolicy, load_actor, policy_shape
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 CORRECTIONS, OUT = "corrections.pt", "hindsight.json"
 FIRST_SEED = 10**9

@@ -26,9 +26,9 @@ from hydra.utils import instantiate
 from tqdm import tqdm
 
 from safedrive.agents.refit import RefitSettings, aggregated, refit
-from safedrive.config.errors import ConfigError, OneLineParser
+from safedrive.common.errors import ConfigError, OneLineParser
+from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 from safedrive.policies.reference import load_actor, policy_shape
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint, save_checkpoint
 
 RECORD = "refit.json"
 

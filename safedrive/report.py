@@ -35,11 +35,11 @@ from omegaconf import OmegaConf
 from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
 from safedrive.analysis.learning import curve_matrix, learning_section, read_references
-from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.runs import CURVES, Run, load_runs
 from safedrive.analysis.stats import holm, mean_ci, welch_p
+from safedrive.common.errors import ConfigError, OneLineParser
+from safedrive.common.metric_names import EVAL_METRICS as METRICS
 from safedrive.config import variants
-from safedrive.config.errors import ConfigError, OneLineParser
 from safedrive.config.resume import not_results
 from safedrive.config.saved import flat, load_saved
 

@@ -22,8 +22,8 @@ import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
+from safedrive.common.errors import ConfigError, NonFiniteError, Stopped, Terminated
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError, NonFiniteError, Stopped, Terminated
 from safedrive.config.resume import resume_config, run_lock
 from safedrive.training.resources import cpu_budget
 
@@ -39,13 +39,14 @@ def main(cfg: DictConfig) -> list[float] | None:
         if cfg.resume is not None:
             cfg = resume_config(cfg, run_dir)
         with run_lock(run_dir):
+            from safedrive.analysis.evaluation import closing_line, final_objectives
+            from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
             from safedrive.training import trainer  # torch and TorchRL load here, once the config is checked
-            from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
             trainer.train(cfg, run_dir, cpu_budget(OmegaConf.to_container(hydra_cfg.launcher, resolve=True)))
             state = load_checkpoint(run_dir / CHECKPOINT)  # read once, for both
-            objectives = trainer.final_objectives(cfg, run_dir, state)
-            print(trainer.closing_line(run_dir, state))
+            objectives = final_objectives(cfg, run_dir, state)
+            print(closing_line(run_dir, state))
             return objectives
     except (ConfigError, NonFiniteError) as error:
         print(f"error: {error}", file=sys.stderr)

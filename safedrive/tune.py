@@ -21,9 +21,9 @@ from collections.abc import Sequence
 
 from hydra import compose, initialize_config_dir
 
+from safedrive.common.errors import ConfigError, Terminated
 from safedrive.config import schema
 from safedrive.config.cli import parse_overrides
-from safedrive.config.errors import ConfigError, Terminated
 from safedrive.config.variants import CONF_DIR
 from safedrive.tuning.spec import load_spec
 from safedrive.tuning.study import Study, front_figure, front_table, trials_table

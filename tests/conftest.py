@@ -15,8 +15,8 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
+from safedrive.common.errors import ConfigError
 from safedrive.config.cli import CONF_DIR, check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.config.schema import check_config
 from safedrive.config.variants import build_transforms
 from safedrive.envs.factory import make_env
@@ -244,8 +244,8 @@ class Restored:
         self.seen: list[tuple[dict, dict, int]] = []
 
     def patch(self, monkeypatch: pytest.MonkeyPatch) -> Restored:
+        from safedrive.config.checkpoint import rng_state
         from safedrive.training import trainer
-        from safedrive.training.checkpoint import rng_state
 
         real_build, real_collector = trainer.build_agent, trainer.make_collector
 

@@ -11,9 +11,9 @@ from tensordict import TensorDict
 
 import safedrive.training.trainer
 from safedrive.agents.aggregate import Aggregate
-from safedrive.agents.models import policy_logits
+from safedrive.config.checkpoint import load_checkpoint
+from safedrive.models.networks import policy_logits
 from safedrive.policies.teacher import Teacher
-from safedrive.training.checkpoint import load_checkpoint
 
 CPU = torch.device("cpu")
 # 256 frames in batches of 64: two warm-start batches, then PPO with the teacher term held at 1

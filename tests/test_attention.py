@@ -10,11 +10,11 @@ from tensordict import TensorDict
 from torch import nn
 
 import safedrive.training.trainer
-from safedrive.agents.models import EgoAttention, make_actor, make_critic
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
+from safedrive.models.networks import EgoAttention, make_actor, make_critic
 from safedrive.policies.reference import load_policy, policy_shape
-from safedrive.training.checkpoint import load_checkpoint
 
 ATTENTION = {
     "name": "attention",

@@ -10,9 +10,9 @@ from tensordict import TensorDict
 from test_attention import ATTENTION, logits, observations
 
 import safedrive.training.trainer
-from safedrive.agents.models import RunningNorm, closing_rate, make_actor, make_critic, norms, update_norms
+from safedrive.config.checkpoint import load_checkpoint
+from safedrive.models.networks import RunningNorm, closing_rate, make_actor, make_critic, norms, update_norms
 from safedrive.policies.reference import load_policy
-from safedrive.training.checkpoint import load_checkpoint
 
 CLOSING = ATTENTION | {"closing": True}
 

@@ -11,8 +11,8 @@ from conftest import compose_cfg
 from omegaconf import OmegaConf
 
 import safedrive.training.trainer
+from safedrive.common.errors import ConfigError
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.config.schema import check_config
 from safedrive.config.variants import registry
 from safedrive.envs.backend import registry as backend_registry

@@ -10,9 +10,9 @@ from hydra.utils import instantiate
 from tensordict import TensorDict
 
 import safedrive.training.trainer
-from safedrive.agents.models import policy_logits
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.config.saved import upgrade
+from safedrive.models.networks import policy_logits
 
 CPU = torch.device("cpu")
 KICKSTART = [

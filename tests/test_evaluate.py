@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import torch
 
-from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.video import record_videos
+from safedrive.common.metric_names import EVAL_METRICS as METRICS
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.evaluate import main, summarize
 from safedrive.policies.reference import load_actor, policy_shape
-from safedrive.training.checkpoint import load_checkpoint
 
 
 @pytest.mark.slow

@@ -19,13 +19,13 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from safedrive.analysis.metric_names import EVAL_METRICS
 from safedrive.analysis.runs import read_scalars
 from safedrive.analysis.stats import mean_ci, ratio_ci
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.common.metric_names import EVAL_METRICS
+from safedrive.config import checkpoint
+from safedrive.config.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 from safedrive.report import main as report_main
-from safedrive.training import checkpoint
-from safedrive.training.checkpoint import CHECKPOINT, CONFIG_KEYS, FORMAT, load_checkpoint, save_checkpoint
 
 NAMED = {
     "env": {"charge_lane_changes": False},

@@ -10,7 +10,7 @@ from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
 
 from safedrive.analysis.runs import Run, load_runs
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.evaluate import main as evaluate
 from safedrive.frontier import build, labels, main, table, training_minutes
 from safedrive.training.trainer import train

@@ -12,8 +12,8 @@ from conftest import TINY_ENVPOOL, compose_cfg
 
 import safedrive.agents.ppo
 import safedrive.training.trainer
-from safedrive.config.errors import NonFiniteError
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.common.errors import NonFiniteError
+from safedrive.config.checkpoint import load_checkpoint
 
 TINY = [*TINY_ENVPOOL, "ppo.total_frames=256"]  # four batches
 

@@ -17,10 +17,10 @@ from test_teacher import BEHIND_LEFT, BEHIND_RIGHT, FAR_SLOW, IMMINENT, LANES, o
 
 import safedrive.training.trainer
 from safedrive.agents.kickstart import KickstartAgent
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
-from safedrive.training.checkpoint import load_checkpoint
 
 # 256 frames in batches of 64: two warm-start batches, then PPO with the weight 1.0, then 0.6 on the states where the
 # teacher or the policy changes lanes (halfway from 1 to the floor 0.2) and 0.5 on the others (halfway to 0)

@@ -14,7 +14,7 @@ from conftest import TINY_ENVPOOL, assert_one_line_error, compose_cfg, run_scala
 from omegaconf import OmegaConf
 
 import safedrive.training.trainer
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.config.checkpoint import load_checkpoint
 
 # 256 frames in batches of 64: two warm-start batches, then PPO with the teacher weight 1.0, then 0.5
 JOINED = [

@@ -15,10 +15,10 @@ from tensordict import TensorDict
 
 import safedrive.training.trainer
 from safedrive.agents.lagrangian import LagrangianAgent
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.config.schema import check_config
-from safedrive.training.checkpoint import load_checkpoint
 
 TINY = [*TINY_ENVPOOL, "variant=lagrangian", "ppo.total_frames=256", "logger=csv"]
 

@@ -12,8 +12,8 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase, TransformedEnv
 
+from safedrive.common.errors import ConfigError
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.envs.backends.envpool import EnvPoolBackend
 from safedrive.envs.backends.gym import GymBackend
 from safedrive.envs.factory import make_env as make_highway

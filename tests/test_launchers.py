@@ -12,9 +12,9 @@ import pytest
 import yaml
 from conftest import TINY_ENVPOOL
 
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.envs.backends.envpool import EnvPoolBackend
 from safedrive.envs.backends.gym import GymBackend
-from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.resources import cpu_budget
 
 TINY = ["variant=baseline,hard", *TINY_ENVPOOL, "logger=csv"]

@@ -15,15 +15,15 @@ from omegaconf import OmegaConf
 import safedrive.policies.rule
 from safedrive.agents.lagrangian import LagrangianAgent
 from safedrive.agents.multiplier import Lagrange
-from safedrive.config.errors import ConfigError
-from safedrive.config.rules import check_table
+from safedrive.common.errors import ConfigError
+from safedrive.common.rules import check_table
 from safedrive.config.variants import check_variant
 from safedrive.envs import backends
 from safedrive.envs.backend import Backend, backend_class, registry, resource_keys
 from safedrive.envs.highway import ACTION_NAMES, META_ACTIONS
 from tests.conftest import compose_cfg
 from transforms import RewardBlend, SafetyTerminate
-from transforms._args import ArgumentError, Number
+from transforms.args import ArgumentError, Number
 
 
 def test_the_registry_holds_each_public_module_of_the_backends_package():
@@ -97,7 +97,7 @@ def test_the_meta_action_names_follow_highway_envs_order():
 def test_the_package_inits_the_registry_and_the_rules_load_no_torch():
     code = (
         "import sys, safedrive.config.cli, safedrive.envs.backend as b, safedrive.agents, safedrive.training, "
-        "safedrive.policies, safedrive.analysis, safedrive.envs.highway, transforms._args\n"
+        "safedrive.policies, safedrive.analysis, safedrive.envs.highway, transforms.args\n"
         "b.registry()\n"
         "print(sorted(m for m in sys.modules if m.split('.')[0] in ('torch', 'torchrl', 'envpool')))"
     )
@@ -153,3 +153,34 @@ def test_no_command_imports_another():
                 continue
             found += [(name, t) for t in targets if t.split(".")[:2] in [["safedrive", c] for c in commands]]
     assert found == []
+
+
+LAYERS = ("transforms", "common", "envs", "config", "models", "policies", "agents", "training", "analysis", "tuning")
+
+
+def layer_of(module: str) -> int | None:
+    """The layer of a module name (the commands, ``safedrive.<command>``, on top); None outside the project."""
+    parts = module.split(".")
+    if parts[0] == "transforms":
+        return 0
+    if parts[0] != "safedrive":
+        return None
+    return LAYERS.index(parts[1]) if len(parts) > 1 and parts[1] in LAYERS else len(LAYERS)
+
+
+def test_imports_run_one_way_down_the_layers():
+    """docs/layout.md's layering: every import of a module, at its top or in a function, is of its own layer or a
+    lower one."""
+    root = Path(safedrive.policies.rule.__file__).parents[2]
+    against = []
+    for path in sorted([*(root / "safedrive").rglob("*.py"), *(root / "transforms").rglob("*.py")]):
+        module = ".".join(path.relative_to(root).with_suffix("").parts).removesuffix(".__init__")
+        own = layer_of(module)
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                names = [alias.name for alias in node.names] if isinstance(node, ast.Import) else []
+            against += [f"{module} imports {name}" for name in names if (layer_of(name) or 0) > own]
+    assert against == []
+    assert layer_of("safedrive.train") == len(LAYERS) and layer_of("safedrive.common.errors") == 1

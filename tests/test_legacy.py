@@ -11,9 +11,9 @@ import pytest
 from omegaconf import OmegaConf
 
 from safedrive import evaluate, report
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.resume import resume_config
 from safedrive.config.saved import load_saved
-from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.logs import whole_rows
 from safedrive.training.trainer import train
 from tests.conftest import compose_cfg

@@ -7,7 +7,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.agents.models import make_actor, make_critic
+from safedrive.models.networks import make_actor, make_critic
 from safedrive.training.metrics import batch_metrics
 
 TABLE_1 = {"name": "mlp", "hidden_sizes": [128, 64], "activation": "relu"}
@@ -88,7 +88,7 @@ def test_batch_metrics_leave_out_episode_means_when_no_episode_ended():
 
 
 def test_running_norm_matches_the_pooled_moments_and_travels_with_the_policy():
-    from safedrive.agents.models import RunningNorm, norms
+    from safedrive.models.networks import RunningNorm, norms
     from safedrive.policies.reference import load_actor
 
     first, second = torch.randn(50, 70) * 3 + 1, torch.randn(30, 70) * 0.5 - 2

@@ -13,9 +13,9 @@ import torch
 from conftest import assert_same_state, compose_cfg, run_scalars, without_clock
 
 from safedrive.agents import kickstart
-from safedrive.config.errors import Stopped
+from safedrive.common.errors import Stopped
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.refit import main as refit_main
-from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.trainer import FINISH, train
 
 TINY = [

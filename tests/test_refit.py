@@ -14,13 +14,13 @@ from tensordict.nn import TensorDictModule
 from test_teacher import BEHIND_LEFT, BEHIND_RIGHT, FAR_SLOW, IMMINENT, LANES, observation
 
 import safedrive.training.trainer
-from safedrive.agents.models import make_actor
 from safedrive.agents.refit import RefitSettings, aggregated, fit, refit
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.evaluate import main as evaluate
+from safedrive.models.networks import make_actor
 from safedrive.policies.teacher import Teacher
 from safedrive.refit import main as refit_main
-from safedrive.training.checkpoint import load_checkpoint
 
 SWERVING = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, last_ttc=1.0)
 MLP = {"name": "mlp", "hidden_sizes": [32], "activation": "tanh", "obs_norm": False}

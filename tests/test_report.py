@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from safedrive.analysis.learning import curve_matrix, trailing_mean
-from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.plots import band
 from safedrive.analysis.runs import Run
+from safedrive.common.metric_names import EVAL_METRICS as METRICS
 from safedrive.report import Cutoff, final_table, main, stable_lengths, training_table
 
 FIGURES = {

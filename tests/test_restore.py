@@ -21,9 +21,9 @@ from typing import Any
 import pytest
 from conftest import Restored, assert_same_state, compose_cfg, without_clock
 
-from safedrive.config.errors import Stopped, Terminated
+from safedrive.common.errors import Stopped, Terminated
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.training import trainer
-from safedrive.training.checkpoint import load_checkpoint
 
 BATCH, BATCHES, STOP = 64, 4, 2  # 4 batches of 64 frames; the stopped run is stopped after its second
 RUN = [

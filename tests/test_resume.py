@@ -18,9 +18,9 @@ import torch
 from conftest import Restored, assert_same_state, without_clock
 from omegaconf import OmegaConf
 
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint, rng_state, set_rng_state
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
-from safedrive.training.checkpoint import load_checkpoint, rng_state, set_rng_state
 from safedrive.training.logs import truncate_csv, wandb_steps
 from safedrive.training.recorder import repair_logs
 from safedrive.training.trainer import train

@@ -13,7 +13,7 @@ from omegaconf import OmegaConf
 
 import safedrive.training.trainer
 from safedrive.agents.schedule import LearningRate
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.config.checkpoint import load_checkpoint
 
 # 256 frames in batches of 64: the rate of each batch is set from the frames before it (0, 64, 128, 192)
 LINEAR = [*TINY_ENVPOOL, "ppo.total_frames=256", "ppo.lr=1e-3", "ppo.lr_schedule=linear", "logger=csv"]

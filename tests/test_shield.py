@@ -17,16 +17,16 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 import safedrive.training.trainer
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.evaluate import deployed_transforms
 from safedrive.evaluate import main as evaluate
 from safedrive.policies.rule import TTCShield
-from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.metrics import batch_metrics
 from transforms import ActionShield
-from transforms._args import ArgumentError
+from transforms.args import ArgumentError
 
 
 def no_two_after_two(observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:

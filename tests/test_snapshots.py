@@ -9,10 +9,10 @@ import pytest
 import torch
 from conftest import compose_cfg
 
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.cli import check_command_line
-from safedrive.config.errors import ConfigError
 from safedrive.evaluate import main as evaluate
-from safedrive.training.checkpoint import load_checkpoint
 from safedrive.training.logs import csv_steps
 from safedrive.training.snapshots import keep_snapshots, run_label, snapshot_dir
 from safedrive.training.trainer import train

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from safedrive.config.errors import ConfigError
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 
 RUN = ["backend.num_envs=4", "ppo.frames_per_batch=256", "ppo.minibatch_size=128", "ppo.num_epochs=2"]
 ENV = {**os.environ, "WANDB_SILENT": "true"}

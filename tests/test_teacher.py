@@ -11,7 +11,7 @@ from conftest import TINY_ENVPOOL, assert_one_line_error, compose_cfg, env_of
 from tensordict.nn import TensorDictModule
 from test_rule import LANES, A, observation
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.evaluate import main as evaluate
 from safedrive.policies.teacher import Teacher
 

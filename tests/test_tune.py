@@ -15,7 +15,7 @@ from typing import ClassVar
 import pytest
 
 from safedrive import tune
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.config.checkpoint import load_checkpoint
 
 TINY = [
     "backend.num_envs=4",
@@ -159,7 +159,8 @@ class InProcessTrial:
     def __init__(self, command: list[str], **_: object) -> None:
         from conftest import compose_cfg
 
-        from safedrive.config.errors import Stopped, Terminated
+        from safedrive.analysis.evaluation import final_objectives
+        from safedrive.common.errors import Stopped, Terminated
         from safedrive.training import recorder, trainer
 
         InProcessTrial.commands.append(command)
@@ -178,7 +179,7 @@ class InProcessTrial:
         recorder.Recorder.record = record
         try:
             trainer.train(cfg, run_dir)
-            trainer.final_objectives(cfg, run_dir, load_checkpoint(run_dir / "checkpoint.pt"))
+            final_objectives(cfg, run_dir, load_checkpoint(run_dir / "checkpoint.pt"))
             self.code = 0
         except Stopped as stop:
             self.code = stop.exit_code

@@ -4,7 +4,7 @@ This package depends on torch, tensordict and torchrl only; it knows nothing of 
 particular environment. The safety transforms read boolean ``collision`` and
 ``deviation`` entries (names configurable) that the env or an info reader provides.
 
-The transforms load on first use (``transforms.RewardBlend``), so that ``transforms._args``, the value rules that
+The transforms load on first use (``transforms.RewardBlend``), so that ``transforms.args``, the value rules that
 safedrive's config checks share, imports no torch.
 """
 

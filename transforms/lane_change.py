@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
-from transforms._args import Number, check
+from transforms.args import Number, check
 
 __all__ = ["LaneChangeReward"]
 

@@ -9,7 +9,7 @@ from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 from torchrl.data import Composite
 
-from transforms._args import NON_NEGATIVE, Number, OneOf, check
+from transforms.args import NON_NEGATIVE, Number, OneOf, check
 from transforms.episode import EpisodeSum
 
 __all__ = ["RewardBlend"]

@@ -6,7 +6,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, Optional, check
+from transforms.args import AT_LEAST_ONE, NON_NEGATIVE, Optional, check
 from transforms.episode import EpisodeSum
 
 __all__ = ["SafetyTerminate"]

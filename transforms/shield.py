@@ -10,7 +10,7 @@ from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite
 from torchrl.envs.transforms import Transform
 
-from transforms._args import NON_NEGATIVE, check
+from transforms.args import NON_NEGATIVE, check
 from transforms._reset import reset_entry
 
 __all__ = ["ActionShield"]

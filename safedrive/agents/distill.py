@@ -18,9 +18,9 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
-from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent
-from transforms._args import NON_NEGATIVE, Check, check
+from safedrive.models.networks import policy_logits
+from transforms.args import NON_NEGATIVE, Check, check
 
 
 class ShieldDistillAgent(PPOAgent):

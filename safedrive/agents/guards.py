@@ -1,5 +1,5 @@
 """Numerical guards: a NaN or inf in the PPO loss, the parameters or the policy's outputs is a
-:class:`~safedrive.config.errors.NonFiniteError`, which stops the run before its next checkpoint."""
+:class:`~safedrive.common.errors.NonFiniteError`, which stops the run before its next checkpoint."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from tensordict import TensorDictBase
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.objectives import ClipPPOLoss
 
-from safedrive.analysis.metric_names import LOSS_METRICS
-from safedrive.config.errors import NonFiniteError
+from safedrive.common.errors import NonFiniteError
+from safedrive.common.metric_names import LOSS_METRICS
 
 
 def loss_parts(losses: TensorDictBase) -> str:

@@ -53,13 +53,13 @@ from torch import nn
 
 from safedrive.agents.aggregate import Aggregate
 from safedrive.agents.guards import check_loss
-from safedrive.agents.models import policy_logits
 from safedrive.agents.ppo import PPOAgent, minibatches
 from safedrive.agents.refit import RefitSettings, refit
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.models.networks import policy_logits
 from safedrive.policies.rule import lane_change
 from safedrive.policies.teacher import Teacher
-from transforms._args import (
+from transforms.args import (
     BOOLEAN,
     NON_NEGATIVE,
     NON_NEGATIVE_INT,

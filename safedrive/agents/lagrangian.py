@@ -19,10 +19,10 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 
-from safedrive.agents.models import make_critic
 from safedrive.agents.multiplier import Lagrange
 from safedrive.agents.ppo import PPOAgent, adam, gae, ppo_update
-from transforms._args import NON_NEGATIVE, UNIT_OPEN_LOW, ArgumentError, check
+from safedrive.models.networks import make_critic
+from transforms.args import NON_NEGATIVE, UNIT_OPEN_LOW, ArgumentError, check
 
 
 class LagrangianAgent(PPOAgent):

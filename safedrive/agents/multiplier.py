@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, UNIT_OPEN_LOW, Number, OneOf, check
+from transforms.args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, UNIT_OPEN_LOW, Number, OneOf, check
 
 __all__ = ["RULES", "Lagrange"]
 

@@ -16,8 +16,8 @@ from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
 from safedrive.agents.guards import check_finite, check_loss, compute_losses
-from safedrive.agents.models import make_actor, make_critic, model_keys, update_norms
-from safedrive.analysis.metric_names import LOSS_METRICS
+from safedrive.common.metric_names import LOSS_METRICS
+from safedrive.models.networks import make_actor, make_critic, model_keys, update_norms
 
 # What ClipPPOLoss and a cost critic read from a minibatch; the batch's other entries are not indexed.
 LOSS_INPUTS = (

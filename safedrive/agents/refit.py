@@ -22,8 +22,8 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.agents.models import policy_logits
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.models.networks import policy_logits
 from safedrive.policies.rule import lane_change
 
 CHUNK = 20000  # states per forward pass when measuring

@@ -23,14 +23,14 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from safedrive.analysis.metric_names import CRASH_CLASSES
+from safedrive.common.metric_names import CRASH_CLASSES
 from safedrive.envs.highway import (
     ACTION_NAMES,
     FEATURES,
     LANE_WIDTH,
     VEHICLE_LENGTH,
     VEHICLE_WIDTH,
-    feature_half_ranges,
+    denormalize,
 )
 
 __all__ = [
@@ -55,24 +55,6 @@ __all__ = [
 CONTACT_GAP = 4.0
 
 TensorLike = torch.Tensor | np.ndarray | Sequence[float]
-
-
-def feature_scales(lanes_count: int) -> torch.Tensor:
-    """The half-ranges that normalise each of the 7 features (presence and heading are not scaled)."""
-    return torch.tensor(feature_half_ranges(lanes_count))
-
-
-def denormalize(observation: TensorLike, lanes_count: int) -> torch.Tensor:
-    """Normalised observations ``[..., 7 V]`` (or ``[..., V, 7]``) -> ``[..., V, 7]`` in metres and m/s.
-
-    Clipped values stay clipped: a vehicle more than 200 m away reads 200 m.
-    """
-    obs = torch.as_tensor(observation, dtype=torch.float32)
-    if obs.shape[-1] != len(FEATURES):
-        if obs.shape[-1] % len(FEATURES):
-            raise ValueError(f"the last dimension ({obs.shape[-1]}) is not a multiple of {len(FEATURES)} features")
-        obs = obs.unflatten(-1, (-1, len(FEATURES)))
-    return obs * feature_scales(lanes_count).to(obs.device)
 
 
 def bumper_gap(dx: torch.Tensor, dy: torch.Tensor) -> torch.Tensor:

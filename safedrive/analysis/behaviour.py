@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from safedrive.analysis.metric_names import CRASH_CLASSES as CLASSES
+from safedrive.common.metric_names import CRASH_CLASSES as CLASSES
 
 
 def behaviour(groups: Mapping[str, Sequence[Any]], eval_file: str) -> list[str]:

@@ -15,18 +15,20 @@ from typing import Any
 
 import numpy as np
 import torch
-from omegaconf import OmegaConf
+from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.envs import ExplorationType
 
 from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
 from safedrive.analysis.episodes import run_episodes
-from safedrive.analysis.metric_names import EVAL_METRICS as METRICS
 from safedrive.analysis.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.analysis.video import log_videos_to_wandb, record_videos
+from safedrive.common.errors import ConfigError
+from safedrive.common.metric_names import EVAL_METRICS as METRICS
+from safedrive.common.metric_names import FINAL_EVAL
+from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.config.cli import composed
-from safedrive.config.errors import ConfigError
 from safedrive.config.variants import build_transforms
 from safedrive.envs.backend import Backend, backend_class
 from safedrive.envs.factory import make_env
@@ -34,7 +36,6 @@ from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
 from safedrive.policies.teacher import Teacher
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.training.snapshots import run_label
 
 DEFAULT_SEED = 12345
@@ -277,3 +278,37 @@ def table(results: Sequence[dict[str, Any]]) -> str:
             f"| {run_label(Path(result['run']))} | {result['crashes']} | " + " | ".join(cells + actions) + " |"
         )
     return "\n".join(lines)
+
+
+def final_objectives(cfg: DictConfig, run_dir: Path, state: dict[str, Any]) -> list[float] | None:
+    """The final evaluation's ``tune.objectives`` (the means), evaluating the final policy into ``eval_final.json``
+    unless that file already holds this policy (``state``, the run's checkpoint) under this setup; None when
+    ``final_eval.episodes`` is 0."""
+    final = OmegaConf.to_container(cfg.final_eval, resolve=True)
+    if not final["episodes"]:
+        return None
+    path, frames = run_dir / FINAL_EVAL, state["frames"]
+    setup = EvalSetup(final["episodes"], final["backend"], min(final["num_envs"], final["episodes"]), final["seed"])
+    result = json.loads(path.read_text()) if path.is_file() else {}
+    same = (result.get("episodes"), result.get("eval_seed"), result.get("backend"), result.get("frames"))
+    if same != (setup.episodes, setup.seed, setup.backend, frames):
+        setup.name = FINAL_EVAL
+        result = evaluate_run(run_dir, setup)
+    return [result["metrics"][name]["mean"] for name in cfg.tune.objectives]
+
+
+def closing_line(run_dir: Path, state: dict[str, Any]) -> str:
+    """What a finished job says last: where the run is, its final env return (``state``, the run's checkpoint),
+    and how to evaluate it."""
+    last = state["history"][-1][1] if state["history"] else {}
+    env_return = last.get("train/env_return", float("nan"))
+    said = f"env return {env_return:.1f} (last batch)" if env_return == env_return else "no episode ended last batch"
+    final = run_dir / FINAL_EVAL
+    if final.is_file():  # the final evaluation's own numbers, where the run asked for one
+        result = json.loads(final.read_text())
+        metrics = {name: result["metrics"][name]["mean"] for name in ("env_return", "collisions_per_100km")}
+        said += (
+            f"; final evaluation ({result['episodes']} episodes): env return {metrics['env_return']:.1f}, "
+            f"{metrics['collisions_per_100km']:.1f} collisions per 100 km"
+        )
+    return f"{run_dir}: {state['frames']} frames, {said}; evaluate: python -m safedrive.evaluate {run_dir}"

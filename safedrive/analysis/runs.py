@@ -9,7 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.config.saved import load_saved
 from safedrive.training.logs import whole_rows
 

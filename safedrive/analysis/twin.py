@@ -25,11 +25,11 @@ import numpy as np
 import torch
 
 from safedrive.analysis.stats import mean_ci
+from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.envs.backends.envpool import raw_pool
 from safedrive.envs.highway import ACTION_NAMES, FEATURES
 from safedrive.policies.reference import GreedyPolicy, load_actor, policy_shape
 from safedrive.policies.teacher import Teacher
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 TOLERANCE = 1e-3  # m and m/s: the largest gap in any vehicle's x, y or speed at which two twins still match
 CAUSES = {

@@ -20,8 +20,8 @@ from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.core.override_parser.types import Override
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from safedrive.common.errors import ConfigError
 from safedrive.config import schema
-from safedrive.config.errors import ConfigError
 from safedrive.config.resume import check_free, check_resume, load_resume_state
 from safedrive.config.variants import CONF_DIR
 

@@ -18,11 +18,11 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.config.saved import load_saved
 from safedrive.config.schema import check_config, describe_error, typed
 from safedrive.envs.backend import resource_keys
-from safedrive.training.checkpoint import CHECKPOINT, load_checkpoint
 
 # May differ on resume: they change the display, the device, the thread count, whether the loss is compiled or
 # which snapshots are kept, not what the run learns (beyond float rounding). A saved config that predates one of

@@ -21,19 +21,18 @@ from hydra.errors import MissingConfigException
 from omegaconf import MISSING, DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, MissingMandatoryValue, ValidationError
 
-from safedrive.agents.schedule import SCHEDULES
-from safedrive.analysis.metric_names import EVAL_METRICS
+from safedrive.common.errors import ConfigError
+from safedrive.common.metric_names import EVAL_METRICS
+from safedrive.common.rules import check_table, require
 from safedrive.config import variants
-from safedrive.config.errors import ConfigError
-from safedrive.config.rules import check_table, require
 from safedrive.envs.backend import Backend, registry
 from safedrive.envs.highway import DEVIATION_MODES
 from safedrive.envs.ranges import check_highway_config
-from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT_OPEN_LOW, Number, OneOf, Optional
+from transforms.args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT_OPEN_LOW, Number, OneOf, Optional
 
 DEVICES = re.compile(r"^(auto|cpu|cuda(:\d+)?|mps)$")
-ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.agents.models builds these
-ENCODERS = ("mlp", "attention")  # model.name: safedrive.agents.models.network
+ACTIVATIONS = ("relu", "tanh", "elu")  # safedrive.models.networks builds these
+ENCODERS = ("mlp", "attention")  # model.name: safedrive.models.networks.network
 WIDTH = Number(1, 65_536, integer=True)
 DIRECTIONS = ("maximize", "minimize")
 SEED_LIMIT = 2**31 - 1  # EnvPool seeds are int32; training seeds its envs with (seed + frames) * envs + env index
@@ -79,6 +78,7 @@ class VariantConfig:
         variants.check_variant(self.transforms, self.agent)
 
 
+SCHEDULES = ("constant", "linear", "cosine")  # ppo.lr_schedule (safedrive.agents.schedule.LearningRate)
 PPO_RANGES = {
     **dict.fromkeys(("total_frames", "frames_per_batch", "minibatch_size", "num_epochs"), POSITIVE_INT),
     **dict.fromkeys(("gamma", "gae_lambda"), UNIT_OPEN_LOW),
@@ -290,7 +290,7 @@ def check_device(device: str) -> None:
 
 
 def check_config(cfg: DictConfig) -> Config:
-    """The composed config as checked dataclasses; raises :class:`~safedrive.config.errors.ConfigError` (one line)."""
+    """The composed config as checked dataclasses; raises :class:`~safedrive.common.errors.ConfigError` (one line)."""
     if OmegaConf.get_type(cfg) is not Config:  # a plain config: a saved config.yaml
         cfg = typed(cfg)
     check_keys(cfg)

@@ -32,7 +32,7 @@ from hydra.errors import InstantiationException
 from hydra.utils import get_object, instantiate
 from omegaconf import OmegaConf
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 DEFAULT_AGENT = "safedrive.agents.ppo.PPOAgent"
@@ -81,7 +81,7 @@ def check_node(node: Mapping[str, Any], key: str) -> Any:
     handed to its parent as built, so that each node is built once.
 
     Transforms and agents take only their hyperparameters when built, so building one is cheap and
-    makes no env; the target checks its own arguments (:class:`~transforms._args.ArgumentError`).
+    makes no env; the target checks its own arguments (:class:`~transforms.args.ArgumentError`).
     """
     parameters = inspect.signature(_target(node, key)).parameters
     allowed = [name for name, p in parameters.items() if p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL)]
@@ -100,7 +100,7 @@ def build(node: Mapping[str, Any], key: str, **kwargs: Any) -> Any:
         return instantiate(node, **kwargs)
     except InstantiationException as error:
         cause = error.__cause__
-        if hasattr(cause, "line"):  # an ArgumentError (transforms._args): it names the argument
+        if hasattr(cause, "line"):  # an ArgumentError (transforms.args): it names the argument
             raise ConfigError(cause.line(key)) from None
         raise ConfigError(f"{key}: {str(cause or error).strip().splitlines()[0]}") from None
 

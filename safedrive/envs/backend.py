@@ -19,7 +19,7 @@ from collections.abc import Callable, Mapping
 from functools import cache
 from typing import Any, ClassVar, Protocol
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.envs import backends
 
 
@@ -56,7 +56,7 @@ class Backend(Protocol):
         ...
 
     def check_env(self, env_id: str, config: Mapping[str, Any]) -> None:
-        """Raises :class:`~safedrive.config.errors.ConfigError` on a scenario or an ``env.config`` key that this
+        """Raises :class:`~safedrive.common.errors.ConfigError` on a scenario or an ``env.config`` key that this
         backend cannot run (before any env is built)."""
         ...
 

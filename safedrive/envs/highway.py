@@ -12,6 +12,13 @@ The safety signals every backend yields are ``collision`` and ``deviation`` (boo
 (1.0, 200.0, 12.0, 80.0, 80.0, 1.0, 1.0)
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import torch
+
 DEVIATION_MODES = ("road", "lateral")
 
 # The Kinematics features safedrive observes, per vehicle, on every backend.
@@ -35,6 +42,20 @@ def feature_half_ranges(lanes_count: int) -> tuple[float, ...]:
     if lanes_count < 1:
         raise ValueError(f"lanes_count={lanes_count!r} is not allowed; lanes_count must be >= 1")
     return (1.0, 5 * MAX_SPEED, LANE_WIDTH * lanes_count, 2 * MAX_SPEED, 2 * MAX_SPEED, 1.0, 1.0)
+
+
+def denormalize(observation: Any, lanes_count: int) -> torch.Tensor:
+    """Normalised observations ``[..., 7 V]`` (or ``[..., V, 7]``, a tensor, an array or a list) -> ``[..., V, 7]`` in
+    metres and m/s, by :func:`feature_half_ranges`. Clipped values stay clipped: a vehicle more than 200 m away reads
+    200 m. (torch is imported here, when it is called.)"""
+    import torch
+
+    obs = torch.as_tensor(observation, dtype=torch.float32)
+    if obs.shape[-1] != len(FEATURES):
+        if obs.shape[-1] % len(FEATURES):
+            raise ValueError(f"the last dimension ({obs.shape[-1]}) is not a multiple of {len(FEATURES)} features")
+        obs = obs.unflatten(-1, (-1, len(FEATURES)))
+    return obs * torch.tensor(feature_half_ranges(lanes_count), device=obs.device)
 
 
 # highway_env HighwayEnv.default_config: the reward keys that a config may leave out

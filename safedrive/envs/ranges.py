@@ -9,8 +9,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from safedrive.config.rules import require
-from transforms._args import Check, Number, OneOf, Optional, is_number
+from safedrive.common.rules import require
+from transforms.args import Check, Number, OneOf, Optional, is_number
 
 BOOL = OneOf((True, False))
 FINITE = Number()

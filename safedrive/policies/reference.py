@@ -16,10 +16,10 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import ProbabilisticActor
 
-from safedrive.agents.models import make_actor, model_keys, policy_logits
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.envs.highway import N_ACTIONS
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.models.networks import make_actor, model_keys, policy_logits
 
 
 class ConstantPolicy:

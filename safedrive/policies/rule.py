@@ -18,9 +18,8 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from safedrive.analysis.attribution import denormalize
-from safedrive.envs.highway import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH
-from transforms._args import AT_LEAST_ONE, NON_NEGATIVE, check
+from safedrive.envs.highway import ACTION_NAMES, LANE_WIDTH, VEHICLE_LENGTH, VEHICLE_WIDTH, denormalize
+from transforms.args import AT_LEAST_ONE, NON_NEGATIVE, check
 
 __all__ = ["RulePolicy", "TTCShield", "rule_actor"]
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.rule import FASTER, LANE_LEFT, LANE_RIGHT, RulePolicy, TTCShield
-from transforms._args import BOOLEAN, NON_NEGATIVE, OneOf, Optional, check
+from transforms.args import BOOLEAN, NON_NEGATIVE, OneOf, Optional, check
 
 __all__ = ["SIDES", "Teacher"]
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from tensordict import TensorDictBase
 
-from safedrive.analysis.metric_names import EPISODE_METRICS
+from safedrive.common.metric_names import EPISODE_METRICS
 
 
 def batch_metrics(data: TensorDictBase) -> dict[str, float]:

@@ -16,7 +16,7 @@ import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
-from safedrive.training.checkpoint import CHECKPOINT
+from safedrive.config.checkpoint import CHECKPOINT
 from safedrive.training.logs import truncate_csv
 
 SNAPSHOTS = "snapshots"

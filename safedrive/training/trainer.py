@@ -24,14 +24,12 @@ from tqdm import tqdm
 
 from safedrive.agents.guards import collected
 from safedrive.agents.schedule import LearningRate
-from safedrive.analysis.evaluation import EvalSetup, evaluate_run
-from safedrive.analysis.metric_names import FINAL_EVAL
-from safedrive.config.errors import NonFiniteError, Stopped, Terminated
+from safedrive.common.errors import NonFiniteError, Stopped, Terminated
+from safedrive.config.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
 from safedrive.config.resume import load_resume_state
 from safedrive.config.schema import Config, check_config
 from safedrive.config.variants import build_agent, build_transforms
 from safedrive.envs.factory import make_env
-from safedrive.training.checkpoint import CHECKPOINT, save_checkpoint, set_rng_state
 from safedrive.training.loggers import make_logger
 from safedrive.training.metrics import batch_metrics
 from safedrive.training.recorder import Recorder, logs_missing, repair_logs
@@ -123,7 +121,7 @@ def batches(
     update trains at the rate ``lr`` gives the frames before its batch.
 
     A NaN or inf stops it with the frames collected when it showed (the batch in flight included), and the
-    checkpoint kept; Ctrl-C or SIGTERM stops it as :class:`~safedrive.config.errors.Stopped`.
+    checkpoint kept; Ctrl-C or SIGTERM stops it as :class:`~safedrive.common.errors.Stopped`.
     """
     start, start_frames = time.perf_counter(), frames
     try:
@@ -145,40 +143,6 @@ def batches(
     except (KeyboardInterrupt, Terminated) as stop:
         raise Stopped(getattr(stop, "signum", signal.SIGINT), recorder.frames, recorder.saved, run_dir) from None
     return frames
-
-
-def final_objectives(cfg: DictConfig, run_dir: Path, state: dict[str, Any]) -> list[float] | None:
-    """The final evaluation's ``tune.objectives`` (the means), evaluating the final policy into ``eval_final.json``
-    unless that file already holds this policy (``state``, the run's checkpoint) under this setup; None when
-    ``final_eval.episodes`` is 0."""
-    final = OmegaConf.to_container(cfg.final_eval, resolve=True)
-    if not final["episodes"]:
-        return None
-    path, frames = run_dir / FINAL_EVAL, state["frames"]
-    setup = EvalSetup(final["episodes"], final["backend"], min(final["num_envs"], final["episodes"]), final["seed"])
-    result = json.loads(path.read_text()) if path.is_file() else {}
-    same = (result.get("episodes"), result.get("eval_seed"), result.get("backend"), result.get("frames"))
-    if same != (setup.episodes, setup.seed, setup.backend, frames):
-        setup.name = FINAL_EVAL
-        result = evaluate_run(run_dir, setup)
-    return [result["metrics"][name]["mean"] for name in cfg.tune.objectives]
-
-
-def closing_line(run_dir: Path, state: dict[str, Any]) -> str:
-    """What a finished job says last: where the run is, its final env return (``state``, the run's checkpoint),
-    and how to evaluate it."""
-    last = state["history"][-1][1] if state["history"] else {}
-    env_return = last.get("train/env_return", float("nan"))
-    said = f"env return {env_return:.1f} (last batch)" if env_return == env_return else "no episode ended last batch"
-    final = run_dir / FINAL_EVAL
-    if final.is_file():  # the final evaluation's own numbers, where the run asked for one
-        result = json.loads(final.read_text())
-        metrics = {name: result["metrics"][name]["mean"] for name in ("env_return", "collisions_per_100km")}
-        said += (
-            f"; final evaluation ({result['episodes']} episodes): env return {metrics['env_return']:.1f}, "
-            f"{metrics['collisions_per_100km']:.1f} collisions per 100 km"
-        )
-    return f"{run_dir}: {state['frames']} frames, {said}; evaluate: python -m safedrive.evaluate {run_dir}"
 
 
 def start_job(run: Config, cpus: int | None) -> torch.device:

@@ -27,9 +27,9 @@ from typing import Any
 
 from optuna.distributions import BaseDistribution, CategoricalDistribution, FloatDistribution, IntDistribution
 
-from safedrive.config.errors import ConfigError
-from safedrive.config.rules import require
-from transforms._args import is_number
+from safedrive.common.errors import ConfigError
+from safedrive.common.rules import require
+from transforms.args import is_number
 
 TYPES = {"float": ("low", "high", "log", "step"), "int": ("low", "high", "log", "step"), "categorical": ("choices",)}
 

@@ -19,15 +19,15 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 from optuna.distributions import BaseDistribution
 
+from safedrive.common.errors import ConfigError
+from safedrive.common.rules import check_table, require
 from safedrive.config.cli import composed
-from safedrive.config.errors import ConfigError
-from safedrive.config.rules import check_table, require
 from safedrive.config.schema import check_objectives
 from safedrive.config.variants import check_node
 from safedrive.envs.backend import backend_class
 from safedrive.training.resources import cpu_budget
 from safedrive.tuning.space import extremes, override, space, text
-from transforms._args import AT_LEAST_ONE
+from transforms.args import AT_LEAST_ONE
 
 
 @dataclass

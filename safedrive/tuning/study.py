@@ -22,7 +22,7 @@ from typing import Any
 import optuna
 from optuna.trial import TrialState
 
-from safedrive.analysis.metric_names import FINAL_EVAL
+from safedrive.common.metric_names import FINAL_EVAL
 from safedrive.config.resume import run_lock
 from safedrive.config.variants import build
 from safedrive.tuning.space import text

@@ -8,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.envs.highway import FEATURES
 
 SCENARIOS = {"highway-v0": "highway-v0", "highway-fast-v0": "highway-fast-v0"}

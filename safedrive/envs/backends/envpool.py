@@ -14,9 +14,9 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 from omegaconf import MISSING
 
-from safedrive.config.rules import check_table
+from safedrive.common.rules import check_table
 from safedrive.envs.backends._envpool_config import envpool_kwargs
-from transforms._args import AT_LEAST_ONE
+from transforms.args import AT_LEAST_ONE
 
 if TYPE_CHECKING:
     import numpy as np

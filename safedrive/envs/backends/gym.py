@@ -13,8 +13,8 @@ from typing import Any, ClassVar
 
 from omegaconf import MISSING
 
-from safedrive.config.rules import check_table, require
-from transforms._args import AT_LEAST_ONE
+from safedrive.common.rules import check_table, require
+from transforms.args import AT_LEAST_ONE
 
 
 @dataclass

@@ -27,7 +27,7 @@ from safedrive.analysis.evaluation import EvalSetup, eval_backend
 from safedrive.envs.factory import make_env
 from safedrive.envs.highway import ACTION_NAMES
 from safedrive.policies.reference import load_actor, policy_shape
-from safedrive.training.checkpoint import load_checkpoint
+from safedrive.config.checkpoint import load_checkpoint
 
 SETUP = EvalSetup()  # safedrive.evaluate's defaults: 100 episodes, 10 envs, eval seed 12345
 

@@ -10,7 +10,7 @@ from common import eval_args, evaluate, gated, load_gate, setup
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.agents.models import policy_logits
+from safedrive.models.networks import policy_logits
 
 
 class Gated(nn.Module):

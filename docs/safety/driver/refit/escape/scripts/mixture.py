@@ -11,7 +11,7 @@ from common import feats
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.agents.models import policy_logits
+from safedrive.models.networks import policy_logits
 from safedrive.envs.highway import N_ACTIONS
 
 WIDTHS = (128, 64)

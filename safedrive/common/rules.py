@@ -1,13 +1,13 @@
-"""The config's value checks: the rules of :mod:`transforms._args` (the one system that also checks the transforms'
-arguments and the agents' keys), raised as :class:`~safedrive.config.errors.ConfigError` under a config key.
-The rules themselves (``Number``, ``OneOf``, ``POSITIVE``, ...) are imported from :mod:`transforms._args`.
+"""The config's value checks: the rules of :mod:`transforms.args` (the one system that also checks the transforms'
+arguments and the agents' keys), raised as :class:`~safedrive.common.errors.ConfigError` under a config key.
+The rules themselves (``Number``, ``OneOf``, ``POSITIVE``, ...) are imported from :mod:`transforms.args`.
 
 >>> from types import SimpleNamespace
->>> from transforms._args import Number
+>>> from transforms.args import Number
 >>> check_table(SimpleNamespace(gamma=1.5), "ppo", {"gamma": Number(0, 1, low_open=True)})
 Traceback (most recent call last):
 ...
-safedrive.config.errors.ConfigError: ppo.gamma=1.5 is not allowed; ppo.gamma must be in (0, 1]
+safedrive.common.errors.ConfigError: ppo.gamma=1.5 is not allowed; ppo.gamma must be in (0, 1]
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from safedrive.config.errors import ConfigError
-from transforms._args import ArgumentError, Rule
+from safedrive.common.errors import ConfigError
+from transforms.args import ArgumentError, Rule
 
 
 def require(ok: bool, key: str, value: Any, allowed: str) -> None:

@@ -10,11 +10,11 @@ Examples:
     >>> check("alpha", 1.0, Number(0, 1, high_open=True))
     Traceback (most recent call last):
     ...
-    transforms._args.ArgumentError: alpha=1.0 is not allowed; alpha must be in [0, 1)
+    transforms.args.ArgumentError: alpha=1.0 is not allowed; alpha must be in [0, 1)
     >>> check("count", "all", OneOf(("step", "cumulative")))
     Traceback (most recent call last):
     ...
-    transforms._args.ArgumentError: count='all' is not allowed; count must be one of ['step', 'cumulative']
+    transforms.args.ArgumentError: count='all' is not allowed; count must be one of ['step', 'cumulative']
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from safedrive.config.errors import ConfigError
+from safedrive.common.errors import ConfigError
 from safedrive.config.saved import upgrade
 
 CHECKPOINT = "checkpoint.pt"
