@@ -3,7 +3,7 @@
     python benchmarks/backend_twin.py                                  # 40 episodes of constant SLOWER
     python benchmarks/backend_twin.py --episodes 4                     # a quick check of the harness
     python benchmarks/backend_twin.py --policy teacher --change-ttc 20 --shield --last-ttc 1.5   # the driver's teacher
-    python benchmarks/backend_twin.py --policy docs/safety/driver/swerve/policies/seed1   # a trained policy, greedy
+    python benchmarks/backend_twin.py --policy zoo/swerving_teacher_students/seed1   # a trained policy, greedy
 
 For episode ``k``, stock highway-env is started from the start state of a one-env EnvPool pool seeded ``seed + k``
 (:mod:`safedrive.analysis.twin`). At each step each backend's own observation goes through the policy, each backend

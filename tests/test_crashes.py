@@ -11,7 +11,7 @@ import pytest
 from safedrive.analysis.runs import Run
 from safedrive.analysis.shared import mcnemar_p, shared_crashes, shared_section
 
-DOCS = Path(__file__).resolve().parents[1] / "docs" / "safety" / "driver" / "early" / "references"
+DOCS = Path(__file__).resolve().parent / "data" / "references"  # a copy of docs/safety/driver/early/references/
 EPISODES = {"eval_seed": 12345, "episodes": 6, "backend": "envpool", "num_envs": 2}
 
 

@@ -81,7 +81,7 @@ def test_a_trained_policy_twin_gets_the_observations_of_its_training_env():
     from safedrive.envs.backends.envpool import raw_pool
     from safedrive.envs.factory import make_env
 
-    policy, env_cfg = trained_policy(Path(__file__).parents[1] / "docs/safety/driver/swerve/policies/seed1")
+    policy, env_cfg = trained_policy(Path(__file__).parents[1] / "zoo/swerving_teacher_students/seed1")
     pool, to_observation = raw_pool("highway-v0", env_cfg["config"], 1002)
     env = make_env(env_cfg, EnvPoolBackend(name="envpool", num_envs=1, num_threads=1), seed=1002)
     assert torch.equal(to_observation(pool.reset()[0]), env.reset()["observation"])

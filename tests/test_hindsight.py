@@ -19,7 +19,7 @@ from safedrive.hindsight import CORRECTIONS, OUT, main, setup
 DAGGER = ["+experiment=driver_kickstart_dagger"]  # its teacher: constant SLOWER, lane changes at TTC 20, the shield
 CRASHING = 1_000_000_017  # a seed whose first episode the teacher crashes, on step 56
 SLOWER, LANE_RIGHT = META_ACTIONS["slower"], META_ACTIONS["right"]
-STUDENT = Path(__file__).parents[1] / "docs/safety/driver/refit/slow/policies/seed1"  # a committed refitted student
+STUDENT = Path(__file__).parents[1] / "zoo/refitted_students/seed1"  # a committed refitted student
 STUDENT_CRASH = 1_500_000_003  # a seed whose first episode it crashes, on step 39, after its own LANE_RIGHT
 
 

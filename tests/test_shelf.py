@@ -48,16 +48,24 @@ def test_a_refusal_is_one_line_and_writes_nothing(tmp_path, capsys):
     assert not (tmp_path / "new").exists()
 
 
-def test_the_shelved_safe_driver_evaluates_to_its_pages_episodes(tmp_path):
-    """zoo/safe_driver_seed202's eval.json (300 episodes, 10 envs, eval seed 777) holds each env's 30 episodes in turn;
-    evaluated again on 10 episodes, 10 envs, each env plays its first: the committed file's episodes 0, 30, ..., 270."""
+@pytest.mark.parametrize(
+    "entry, episodes, seed, quoted",
+    [
+        ("safe_driver_seed202", 300, 777, (72.5, 7.11)),  # zoo/README.md's and driver.md's numbers
+        ("refitted_students/seed1", 100, 12345, (72.6, 6.39)),
+        ("swerving_teacher_students/seed1", 100, 12345, (71.9, 7.53)),
+    ],
+)
+def test_a_shelved_driver_evaluates_to_its_committed_episodes(entry, episodes, seed, quoted, tmp_path):
+    """An entry's eval.json (10 envs) holds each env's episodes in turn; evaluated again on 10 episodes with 10 envs,
+    each env plays its first: the committed file's episodes 0, k, 2k, ... (k = episodes / 10), value for value."""
     import shutil
 
-    entry = shutil.copytree(ZOO / "safe_driver_seed202", tmp_path / "entry")
-    committed = json.loads((entry / "eval.json").read_text())
-    assert (committed["episodes"], committed["num_envs"], committed["eval_seed"]) == (300, 10, 777)
-    again = evaluate([str(entry), "--episodes", "10", "--num-envs", "10", "--seed", "777"])[0]
+    copy = shutil.copytree(ZOO / entry, tmp_path / "entry")
+    committed = json.loads((copy / "eval.json").read_text())
+    assert (committed["episodes"], committed["num_envs"], committed["eval_seed"]) == (episodes, 10, seed)
+    again = evaluate([str(copy), "--episodes", "10", "--num-envs", "10", "--seed", str(seed)])[0]
     for name, values in again["per_episode"].items():
-        assert values == committed["per_episode"][name][::30], name
-    assert committed["metrics"]["collisions_per_100km"]["mean"] == pytest.approx(7.11, abs=0.005)
-    assert committed["metrics"]["env_return"]["mean"] == pytest.approx(72.47, abs=0.005)
+        assert values == committed["per_episode"][name][:: episodes // 10], name
+    metrics = committed["metrics"]
+    assert (round(metrics["env_return"]["mean"], 1), round(metrics["collisions_per_100km"]["mean"], 2)) == quoted
