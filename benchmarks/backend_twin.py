@@ -31,8 +31,8 @@ from omegaconf import OmegaConf
 
 from safedrive.analysis.twin import CAUSES, summary, trained_policy, twin_episodes
 from safedrive.analysis.twin import reference_policy as reference
-from safedrive.config.cli import composed
 from safedrive.common.errors import ConfigError
+from safedrive.config.cli import composed
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.teacher import SIDES
 

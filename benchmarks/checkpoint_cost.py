@@ -18,8 +18,8 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from safedrive.config.cli import CONF_DIR
 from safedrive.config.checkpoint import load_checkpoint
+from safedrive.config.cli import CONF_DIR
 from safedrive.training.trainer import train
 
 SETTINGS = {"every batch": "checkpoint.every_frames=1024", "end only": "checkpoint.every_frames=1000000000"}

@@ -18,10 +18,10 @@ from omegaconf import OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.envs import ParallelEnv
 
-from safedrive.models.networks import make_actor
 from safedrive.config.cli import CONF_DIR
 from safedrive.config.schema import check_config
 from safedrive.envs.factory import make_env
+from safedrive.models.networks import make_actor
 
 
 def timed(collector, batches: int) -> float:

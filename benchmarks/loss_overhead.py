@@ -29,9 +29,9 @@ from tensordict import TensorDict
 from torch.distributions import Categorical
 from torchrl.objectives import ClipPPOLoss
 
-from safedrive.models.networks import make_actor, make_critic
 from safedrive.agents.ppo import ppo_loss
 from safedrive.config.cli import composed
+from safedrive.models.networks import make_actor, make_critic
 
 OBS_DIM, N_ACTIONS, MINIBATCH = 70, 5, 256
 

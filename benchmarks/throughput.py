@@ -29,11 +29,11 @@ from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 from torchrl.collectors import Collector, MultiSyncCollector
 
-from safedrive.models.networks import make_actor
 from safedrive.config.cli import CONF_DIR
 from safedrive.config.schema import check_config
 from safedrive.envs.backends._envpool_config import envpool_kwargs
 from safedrive.envs.factory import make_env
+from safedrive.models.networks import make_actor
 from safedrive.training.trainer import train
 
 

@@ -10,8 +10,8 @@ from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite
 from torchrl.envs.transforms import Transform
 
-from transforms.args import NON_NEGATIVE, check
 from transforms._reset import reset_entry
+from transforms.args import NON_NEGATIVE, check
 
 __all__ = ["ActionShield"]
 

@@ -24,10 +24,10 @@ from torchrl.envs.utils import ExplorationType
 
 from safedrive.analysis.episodes import STEPS_PER_BATCH
 from safedrive.analysis.evaluation import EvalSetup, eval_backend
+from safedrive.config.checkpoint import load_checkpoint
 from safedrive.envs.factory import make_env
 from safedrive.envs.highway import ACTION_NAMES
 from safedrive.policies.reference import load_actor, policy_shape
-from safedrive.config.checkpoint import load_checkpoint
 
 SETUP = EvalSetup()  # safedrive.evaluate's defaults: 100 episodes, 10 envs, eval seed 12345
 

@@ -17,11 +17,11 @@ from hydra.utils import instantiate
 from tensordict.nn import TensorDictModule
 from torch import nn
 
-from safedrive.models.networks import closing_rate
 from safedrive.analysis.evaluation import EvalSetup, measure
-from safedrive.envs.backends._envpool_config import envpool_kwargs
-from safedrive.policies.reference import GreedyPolicy, load_actor, policy_shape
 from safedrive.config.checkpoint import load_checkpoint
+from safedrive.envs.backends._envpool_config import envpool_kwargs
+from safedrive.models.networks import closing_rate
+from safedrive.policies.reference import GreedyPolicy, load_actor, policy_shape
 
 DANGER_TTC = 5.0  # s: the danger states, where the time to collision ahead is under this
 _CACHE: dict[str, "Loaded"] = {}

@@ -21,9 +21,9 @@ from common import danger, gated, load_gate, setup
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.models.networks import policy_logits
 from safedrive.agents.refit import fit
 from safedrive.config.checkpoint import save_checkpoint
+from safedrive.models.networks import policy_logits
 
 
 def targets(

@@ -11,8 +11,8 @@ from common import feats
 from tensordict import TensorDict
 from torch import nn
 
-from safedrive.models.networks import policy_logits
 from safedrive.envs.highway import N_ACTIONS
+from safedrive.models.networks import policy_logits
 
 WIDTHS = (128, 64)
 
