@@ -52,6 +52,7 @@ def test_a_refusal_is_one_line_and_writes_nothing(tmp_path, capsys):
     "entry, episodes, seed, quoted",
     [
         ("safe_driver_seed202", 300, 777, (72.5, 7.11)),  # zoo/README.md's and driver.md's numbers
+        ("safe_driver/seed1", 100, 12345, (71.2, 8.14)),
         ("refitted_students/seed1", 100, 12345, (72.6, 6.39)),
         ("swerving_teacher_students/seed1", 100, 12345, (71.9, 7.53)),
     ],
