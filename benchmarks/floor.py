@@ -43,7 +43,7 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 FEATURES = ["presence", "x", "y", "vx", "vy", "cos_h", "sin_h"]
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}
 LAST_BATCHES = 5
-# highway-env config keys that EnvPool takes under the same name (safedrive/envs/backends/_envpool_config.py).
+# highway-env config keys that EnvPool takes under the same name (safedrive.envs.backends.envpool.pool_keywords).
 SAME_KEYS = {
     "lanes_count",
     "vehicles_count",

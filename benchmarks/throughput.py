@@ -31,7 +31,7 @@ from torchrl.collectors import Collector, MultiSyncCollector
 
 from safedrive.config.cli import CONF_DIR
 from safedrive.config.schema import check_config
-from safedrive.envs.backends._envpool_config import envpool_kwargs
+from safedrive.envs.backends.envpool import pool_keywords
 from safedrive.envs.factory import make_env
 from safedrive.models.networks import make_actor
 from safedrive.training.trainer import train
@@ -71,7 +71,7 @@ def raw_envpool(cfg: DictConfig, num_envs: int, num_threads: int, seconds: float
     import envpool
 
     pool = envpool.make_gymnasium(
-        cfg.env.id, num_envs=num_envs, num_threads=num_threads, seed=0, **envpool_kwargs(cfg.env.id, cfg.env.config)
+        cfg.env.id, num_envs=num_envs, num_threads=num_threads, seed=0, **pool_keywords(cfg.env.id, cfg.env.config)
     )
     pool.reset()
     rng = np.random.default_rng(0)

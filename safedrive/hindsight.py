@@ -1,5 +1,5 @@
-"""Hindsight corrections of a teacher's or a trained policy's crashes on EnvPool: training data for
-``variant.agent.corrections``, and how many of a policy's crashes one changed action avoids.
+"""Hindsight corrections of a teacher's or a trained policy's crashes on EnvPool: how many of its crashes one
+changed action avoids, and that action for each.
 
     python -m safedrive.hindsight outputs/hindsight/early +experiment=driver_kickstart_dagger --episodes 2000
     python -m safedrive.hindsight outputs/hindsight/early +experiment=driver_kickstart_dagger --workers 2
@@ -35,7 +35,7 @@ from safedrive.analysis.hindsight import Correction, correct, summary
 from safedrive.common.errors import ConfigError, OneLineParser
 from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.config.cli import composed
-from safedrive.envs.backends._envpool_config import envpool_kwargs
+from safedrive.envs.backends.envpool import pool_keywords
 from safedrive.policies.reference import GreedyPolicy, load_actor, policy_shape
 
 CORRECTIONS, OUT = "corrections.pt", "hindsight.json"
@@ -72,13 +72,13 @@ def setup(overrides: Sequence[str], policy: Path | None = None) -> tuple[Any, di
     if policy is not None:
         state = load_checkpoint(policy / CHECKPOINT)
         env = state["config"]["env"]
-        return GreedyPolicy(load_actor(state, *policy_shape(state))), envpool_kwargs(env["id"], env["config"])
+        return GreedyPolicy(load_actor(state, *policy_shape(state))), pool_keywords(env["id"], env["config"])
     cfg = composed([*overrides, "backend=envpool"])
     teacher = OmegaConf.select(cfg, "variant.agent.teacher")
     if teacher is None:
         raise ConfigError(f"variant={cfg.variant.name} has no teacher; give a variant with variant.agent.teacher")
     env = OmegaConf.to_container(cfg.env, resolve=True)
-    return instantiate(teacher), envpool_kwargs(env["id"], env["config"])
+    return instantiate(teacher), pool_keywords(env["id"], env["config"])
 
 
 def worker(seed: int, overrides: Sequence[str], policy: Path | None, lookback: int, horizon: int) -> tuple[Any, Any]:

@@ -22,8 +22,8 @@ from safedrive.config.checkpoint import load_checkpoint
 from safedrive.policies.reference import load_policy
 from safedrive.policies.teacher import Teacher
 
-# 256 frames in batches of 64: two warm-start batches, then PPO with the weight 1.0, then 0.6 on the states where the
-# teacher or the policy changes lanes (halfway from 1 to the floor 0.2) and 0.5 on the others (halfway to 0)
+# 256 frames in batches of 64: two warm-start batches, then PPO with the weight 1.0, then 0.6 (halfway from 1 to the
+# floor 0.2)
 KICKSTART = [
     *TINY_ENVPOOL,
     "variant=kickstart",
@@ -32,7 +32,6 @@ KICKSTART = [
     "variant.agent.kl_decay_frames=128",
     "variant.agent.kl_coeff=1.0",
     "variant.agent.kl_floor=0.2",
-    "variant.agent.kl_floor_scope=lane_changes",
     "logger=csv",
 ]
 
@@ -56,16 +55,10 @@ def test_the_kl_weight_schedule_by_hand():
     weights = [hold.kl_weight(frames) for frames in (999, 1000, 3999, 4000, 5000, 7000, 8000, 10**9)]
     assert weights == pytest.approx([0.0, 2.0, 2.0, 2.0, 1.5, 0.5, 0.0, 0.0])
     assert KickstartAgent(Teacher(3), 1000, 2.0, None, kl_hold_frames=3000).kl_weight(10**9) == 2.0
-    # 2 -> the floor 0.4 over 4000 frames: 0.4 + 1.6 x the share left; outside a lane-change scope, 2 -> 0
+    # 2 -> the floor 0.4 over 4000 frames: 0.4 + 1.6 x the share left
     floor = KickstartAgent(Teacher(3), 1000, 2.0, 4000, kl_floor=0.4)
     assert [floor.kl_weight(frames) for frames in (999, 1000, 3000, 5000, 10**9)] == pytest.approx(
         [0.0, 2.0, 1.2, 0.4, 0.4]
-    )
-    assert floor.kl_weight(3000, floored=False) == pytest.approx(1.2)  # a floor on all states: the same
-    lanes = KickstartAgent(Teacher(3), 1000, 2.0, 4000, kl_floor=0.4, kl_floor_scope="lane_changes")
-    assert [lanes.kl_weight(frames) for frames in (3000, 10**9)] == pytest.approx([1.2, 0.4])
-    assert [lanes.kl_weight(frames, floored=False) for frames in (999, 1000, 3000, 10**9)] == pytest.approx(
-        [0.0, 2.0, 1.0, 0.0]
     )
 
 
@@ -77,10 +70,9 @@ class FixedLogits(torch.nn.Module):
         self.module = [TensorDictModule(lambda obs: obs, in_keys=["observation"], out_keys=["logits"])]
 
 
-def test_the_floor_scope_weights_the_lane_changes_by_hand():
-    """Four states: SLOWER taught and proposed (outside), LANE_LEFT taught (inside), LANE_RIGHT proposed against
-    a taught SLOWER (inside), IDLE taught and proposed (outside); the outside states count 0.25."""
-    agent = KickstartAgent(Teacher(3), 0, 1.0, 100, kl_floor=0.5, kl_floor_scope="lane_changes")
+def test_the_teacher_term_by_hand():
+    """Four states whose logits are given: the term is the mean cross-entropy toward the teacher's actions."""
+    agent = KickstartAgent(Teacher(3), 0, 1.0, 100)
     agent.actor = FixedLogits()
     logits = torch.tensor(
         [[0.0, 0, 0, 0, 2], [1.0, 0, 0, 0, 1], [0.0, 0, 3, 0, 1], [0.0, 1, 0, 0, 0]]
@@ -88,16 +80,12 @@ def test_the_floor_scope_weights_the_lane_changes_by_hand():
     taught = torch.tensor([4, 0, 4, 1])
     batch = TensorDict({"observation": logits, "teacher_action": taught}, batch_size=[4])
     each = [torch.logsumexp(row, 0) - row[action] for row, action in zip(logits, taught, strict=True)]
-    expected = (0.25 * each[0] + each[1] + each[2] + 0.25 * each[3]) / 4
-    torch.testing.assert_close(agent.teacher_loss(batch, 0.25), expected)
-    torch.testing.assert_close(agent.teacher_loss(batch, 1.0), sum(each) / 4)  # every state counts 1
     torch.testing.assert_close(agent.teacher_loss(batch), sum(each) / 4)
 
 
-def test_the_swerve_weight_by_hand():
+def test_the_swerves_are_counted_by_hand():
     """Three states of a swerving teacher (last_ttc 1 s): its swerve to LANE_LEFT, the shield's own LANE_LEFT on
-    a clear lane, and SLOWER behind a far car that the policy also proposes; the swerve counts 4, and with a
-    lane-change floor scope the SLOWER state counts 0.25 as well."""
+    a clear lane, and SLOWER behind a far car that the policy also proposes: one swerve, not made by the policy."""
     teacher = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, last_ttc=1.0)
     states = torch.stack(
         [
@@ -109,47 +97,27 @@ def test_the_swerve_weight_by_hand():
     logits = torch.tensor([[0.0, 1, 0, 0, 2], [1.0, 0, 0, 0, 0], [0.0, 0, 1, 0, 3]])
     taught = teacher(states)
     assert taught.tolist() == [0, 0, 4]
-    batch = TensorDict({"observation": states, "teacher_action": taught}, batch_size=[3])
-    each = [torch.logsumexp(row, 0) - row[action] for row, action in zip(logits, taught, strict=True)]
-    agent = KickstartAgent(teacher, 0, 1.0, 100, kl_floor=0.5, kl_floor_scope="lane_changes", swerve_weight=4.0)
-    agent.actor = FixedLogits()
-    agent.actor.module = [TensorDictModule(lambda obs: logits, in_keys=["observation"], out_keys=["logits"])]
-    torch.testing.assert_close(agent.teacher_loss(batch), (4 * each[0] + each[1] + each[2]) / 3)
-    torch.testing.assert_close(agent.teacher_loss(batch, 0.25), (4 * each[0] + each[1] + 0.25 * each[2]) / 3)
-    agent.swerve_weight = 1.0
-    torch.testing.assert_close(agent.teacher_loss(batch), sum(each) / 3)
-    # the logged counts: one swerve, which the policy (its most likely action SLOWER) does not make
+    agent = KickstartAgent(teacher, 0, 1.0, 100)
     assert agent.swerves(states, logits, taught) == {"kickstart/swerves": 1.0, "kickstart/swerves_agreed": 0.0}
+    assert agent.swerves(states, logits + torch.tensor([3.0, 0, 0, 0, 0]), taught)["kickstart/swerves_agreed"] == 1.0
     assert KickstartAgent(Teacher(LANES), 0, 1.0, 100).swerves(states, logits, taught) == {}
 
 
-def test_a_swerve_weight_needs_a_swerving_teacher():
-    assert_one_line_error(
-        ["variant=kickstart", "variant.agent.swerve_weight=-1", "variant.agent.teacher.last_ttc=1.5"],
-        "variant.agent.swerve_weight=-1 is not allowed; variant.agent.swerve_weight must be",
-    )
-    assert_one_line_error(
-        ["variant=kickstart", "variant.agent.swerve_weight=20"],
-        "variant.agent: swerve_weight: it weights the teacher's swerves; give the teacher a last_ttc as well",
-    )
-    with pytest.raises(ConfigError, match="swerve_weight: it weights the teacher's swerves; give the teacher a"):
-        KickstartAgent(Teacher(3), 0, 1.0, 100, swerve_weight=20.0)
-    assert KickstartAgent(Teacher(3, last_ttc=1.5), 0, 1.0, 100, swerve_weight=20.0).swerve_weight == 20.0
-
-
-def test_balanced_class_weights_by_hand():
-    agent = KickstartAgent(Teacher(3), 0, 1.0, 0, balance=True)
-    agent.set_class_weights(torch.tensor([4, 4, 4, 0]), 5)  # SLOWER 3 times, LANE_LEFT once
-    torch.testing.assert_close(agent.class_weights, torch.tensor([4 / 2, 0.0, 0.0, 0.0, 4 / 6]))
-    plain = KickstartAgent(Teacher(3), 0, 1.0, 0)
-    plain.set_class_weights(torch.tensor([4, 4, 4, 0]), 5)
-    assert plain.class_weights is None
+def test_a_schedule_with_no_teacher_term_is_refused():
+    """0 decay frames gives no term at all: with a hold or a floor that asks for one, it is refused in one line."""
+    for override in ("variant.agent.kl_hold_frames=200000", "variant.agent.kl_floor=0.5"):
+        assert_one_line_error(
+            ["variant=kickstart", "variant.agent.kl_decay_frames=0", override],
+            "variant.agent: kl_decay_frames=0 gives no teacher term, yet kl_hold_frames=",
+        )
+    with pytest.raises(ConfigError, match="kl_hold_frames=200000 and kl_floor=5 ask for one"):
+        KickstartAgent(Teacher(3), 0, 50.0, 0, kl_hold_frames=200000, kl_floor=5.0)
+    assert KickstartAgent(Teacher(3), 0, 1.0, 0).kl_weight(10) == 0.0  # plainly no term: allowed
 
 
 def test_a_tiny_run_logs_the_schedule_and_the_teacher_term(kickstart_run):
     assert run_scalars(kickstart_run, "kickstart/warm") == {64: 1.0, 128: 1.0, 192: 0.0, 256: 0.0}
     assert run_scalars(kickstart_run, "kickstart/kl_weight") == pytest.approx({64: 0.0, 128: 0.0, 192: 1.0, 256: 0.6})
-    assert run_scalars(kickstart_run, "kickstart/kl_weight_outside") == {64: 0.0, 128: 0.0, 192: 1.0, 256: 0.5}
     share = run_scalars(kickstart_run, "kickstart/teacher_share")
     assert share[64] == share[128] == 1.0  # the teacher drove the warm start
     assert set(run_scalars(kickstart_run, "loss/teacher")) == {64, 128, 192, 256}
@@ -227,10 +195,9 @@ def test_the_gym_backends_workers_hand_over_from_the_teacher(tmp_path):
             "variant.agent.kl_floor=2",
             "variant.agent.kl_floor=2 is not allowed; variant.agent.kl_floor must be in [0, kl",
         ),
-        ("variant.agent.kl_floor_scope=lanes", "variant.agent.kl_floor_scope='lanes' is not allowed; variant.agent"),
         ("variant.agent.teacher.constant=brake", "variant.agent.teacher.constant='brake' is not allowed; "),
         ("variant.agent.teacher.ttc=-1", "variant.agent.teacher.ttc=-1 is not allowed"),
-        ("variant.agent.balance=2", "variant.agent.balance=2 is not allowed; variant.agent.balance must be true or"),
+        ("+variant.agent.balance=true", "variant.agent.balance is not a known key; allowed: teacher, warmup_frames"),
         ("+variant.agent.beta=1", "variant.agent.beta is not a known key; allowed: teacher, warmup_frames"),
     ],
 )

@@ -89,7 +89,6 @@ def test_the_swerve_preset_is_the_headline_command_line():
         "variant.agent.kl_hold_frames=200000",
         "variant.agent.kl_decay_frames=100000",
         "variant.agent.kl_floor=5",
-        "variant.agent.kl_floor_scope=all",
         "variant.agent.teacher.last_ttc=1.5",
         "checkpoint.keep_frames=[400000]",
     ]

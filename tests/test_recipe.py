@@ -13,6 +13,7 @@ import torch
 from conftest import assert_same_state, compose_cfg, run_scalars, without_clock
 
 from safedrive.agents import kickstart
+from safedrive.agents.aggregate import from_state
 from safedrive.common.errors import Stopped
 from safedrive.config.checkpoint import load_checkpoint
 from safedrive.refit import main as refit_main
@@ -57,7 +58,8 @@ def test_one_run_goes_through_every_phase_and_ends_with_the_refitted_driver(unbr
     weight = run_scalars(unbroken, "kickstart/kl_weight")
     assert warm == {64: 1.0, 128: 0.0, 192: 0.0, 256: 0.0}  # the warm start, then PPO with the teacher term
     assert weight == {64: 0.0, 128: 50.0, 192: 50.0, 256: 5.0 + 45.0 * (1 - 64 / 64)}  # held 64, decayed over 64
-    assert int(state["kickstart"]["aggregate"]["added"]) == 256  # every state visited, in DAgger's dataset
+    dataset = from_state(state["kickstart"]["aggregate"], torch.device("cpu"))
+    assert len(dataset) == 256 and dataset.storage.max_size == 1000  # every state visited, in DAgger's dataset
     record = json.loads((unbroken / FINISH).read_text())
     assert len(record["epochs"]) == 2 and record["before"]["agreement"] <= 1.0
     # The last phase is the refit command's pass on the student before it (kept as the 256-frame snapshot).

@@ -23,6 +23,5 @@ variant:
     kl_hold_frames: 200000
     kl_decay_frames: 100000
     kl_floor: 5.0
-    kl_floor_scope: all
     teacher:
       last_ttc: 1.5

@@ -10,14 +10,10 @@ agent:
   warmup_frames: 50000       # the teacher drives the collector for these frames
   kl_coeff: 1.0              # the teacher term's weight when PPO starts
   kl_hold_frames: 0          # ... held there for these frames
-  kl_decay_frames: 100000    # ... then falling linearly to kl_floor over these frames (null: held at kl_coeff)
+  kl_decay_frames: 100000    # ... then falling linearly to kl_floor over these frames (null: held at kl_coeff;
+                             # 0: no teacher term, with no hold and no floor)
   kl_floor: 0.0              # the weight the decay ends at, in [0, kl_coeff]
-  kl_floor_scope: all        # where the floor holds: all, or lane_changes (the teacher's or the policy's; 0 elsewhere)
-  balance: false             # weight the teacher's actions by the inverse of their share of each batch
   aggregate: null            # DAgger: the teacher term on states drawn from the last this many visited; null: the batch's
-  corrections: null          # a corrections.pt of safedrive.hindsight: its states and actions join the teacher term
-  corrections_coeff: 1.0     # ... their cross-entropy's weight there
-  swerve_weight: 1.0         # the weight of the states where the teacher's last-moment swerve acts (needs last_ttc)
   refit: null                # the run's last phase: a cloning pass on the aggregated dataset (swerve_weight, epochs,
                              # lr, minibatch, seed: safedrive.agents.refit.RefitSettings); needs aggregate
   teacher:                   # any reference policy of `safedrive.evaluate --rule`: constant SLOWER behind the shield

@@ -11,27 +11,17 @@ policy that ``safedrive.evaluate --rule`` runs. The agent then trains in two pha
   ``w * KL(teacher || policy)``. The teacher is deterministic, so the KL is the cross-entropy
   ``-log pi(a_teacher | s)`` on the states the policy visits. The weight ``w`` stays at ``kl_coeff`` for
   ``kl_hold_frames``, then falls linearly to ``kl_floor`` (0 by default) over ``kl_decay_frames``; at 0 the loss
-  is plain PPO's. ``kl_floor_scope`` says where the floor holds: on every state (``all``), or only on the states
-  where the teacher or the policy (its most likely action) changes lanes (``lane_changes``), so that the teacher
-  keeps the lane changes and their clearances while PPO alone chooses the speed; elsewhere the weight then
-  falls to 0.
+  is plain PPO's. A schedule that says a teacher term and gives none (a hold or a floor with 0 decay frames) is
+  refused.
 
 With ``aggregate`` (DAgger, Ross et al. 2011), every batch's states join a dataset of the last ``aggregate``
-states visited, each with the teacher's action (:class:`~safedrive.agents.aggregate.Aggregate`), and the teacher
-term of each minibatch (the warm start's cloning too) is computed on as many states drawn from it, not on the
+states visited, each with the teacher's action (torchrl's ``ReplayBuffer``, :mod:`safedrive.agents.aggregate`), and the
+teacher term of each minibatch (the warm start's cloning too) is computed on as many states drawn from it, not on the
 minibatch's own. The policy then keeps imitating the teacher on the states its earlier selves visited.
 
-With ``corrections`` (a ``corrections.pt`` of ``safedrive.hindsight``: teacher states where one other action,
-found in hindsight, avoids the teacher's crash), every teacher term gains ``corrections_coeff`` times the
-cross-entropy toward those actions on as many states drawn from the corrections: the student imitates a teacher
-improved by search (expert iteration, Anthony et al. 2017), and is logged on them (``kickstart/corrected``, the
-share of the corrections' states where its most likely action is the corrected one).
-
-With ``swerve_weight``, each state of the teacher term where the teacher's last-moment swerve (its ``last_ttc``)
-changes its action counts that many times (the warm start's too): those states are 5 to 7 in 10,000, and they
-are the swerving teacher's whole gain. With a ``last_ttc``, every batch logs ``kickstart/swerves`` (its states
+With a teacher's ``last_ttc`` (its last-moment swerve), every batch logs ``kickstart/swerves`` (its states
 where the teacher swerves) and ``kickstart/swerves_agreed`` (those of them where the policy's most likely action
-is the teacher's, before the update).
+is the teacher's, before the update). Those states are 5 to 7 in 10,000; ``refit`` weights them in a last pass.
 
 Every batch logs ``kickstart/kl_weight``, ``kickstart/agreement`` (the share of the batch's states where the
 policy's most likely action is the teacher's, before the update), ``kickstart/teacher_share`` (the share of its
@@ -43,36 +33,30 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable, Mapping
-from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
+from torchrl.data import ReplayBuffer
 
-from safedrive.agents.aggregate import Aggregate
+from safedrive.agents.aggregate import add, contents, dagger_dataset, dataset_state, from_state
 from safedrive.agents.guards import check_loss
 from safedrive.agents.ppo import PPOAgent, minibatches
 from safedrive.agents.refit import RefitSettings, refit
 from safedrive.common.errors import ConfigError
 from safedrive.models.networks import policy_logits
-from safedrive.policies.rule import lane_change
 from safedrive.policies.teacher import Teacher
 from transforms.args import (
-    BOOLEAN,
     NON_NEGATIVE,
     NON_NEGATIVE_INT,
     POSITIVE,
     POSITIVE_INT,
-    ArgumentError,
     Check,
-    OneOf,
     Optional,
     check,
 )
-
-FLOOR_SCOPES = ("all", "lane_changes")
 
 
 class TeacherGate(TensorDictModuleBase):
@@ -103,23 +87,13 @@ class KickstartAgent(PPOAgent):
         teacher: the reference policy (a built :class:`~safedrive.policies.teacher.Teacher`).
         warmup_frames: frames of the warm start (the teacher drives; behaviour cloning and value regression).
         kl_coeff: the teacher term's weight when PPO starts, >= 0.
-        kl_decay_frames: frames over which the weight falls linearly to 0 after the warm start (0: no term;
+        kl_decay_frames: frames over which the weight falls linearly to ``kl_floor`` after the hold (0: no term;
             ``None``: the weight stays at ``kl_coeff``, so the teacher labels every state the policy visits).
-        balance: weight each teacher action's cross-entropy by the inverse of its share of the batch, so that a
-            rare action (the teacher's lane changes) counts as much as a common one (its braking).
         aggregate: DAgger: the teacher term on states drawn from the last ``aggregate`` states visited (with
             their teacher actions), >= 1; ``None``: on each minibatch's own states.
         kl_hold_frames: frames after the warm start for which the weight stays at ``kl_coeff`` before its decay
             starts: a close copy first, then PPO free of the teacher.
         kl_floor: the weight the decay ends at, in [0, ``kl_coeff``]: 0 frees PPO of the teacher.
-        kl_floor_scope: where the floor holds: ``all`` states, or ``lane_changes``, the states where the teacher's
-            action or the policy's most likely action is LANE_LEFT or LANE_RIGHT (the weight falls to 0 on the
-            others).
-        corrections: a ``corrections.pt`` file written by ``safedrive.hindsight``, whose states and corrected
-            actions join every teacher term; ``None``: none.
-        corrections_coeff: the corrections' cross-entropy's weight within the teacher term, >= 0.
-        swerve_weight: the weight, >= 0, of each teacher-term state where the teacher's last-moment swerve changes
-            its action (the others count 1); other than 1, it needs the teacher's ``last_ttc``.
         refit: the run's last phase, once its frames are collected: a cloning pass of the actor alone on the
             aggregated dataset (:func:`~safedrive.agents.refit.refit`), with the keys of
             :class:`~safedrive.agents.refit.RefitSettings` (``swerve_weight``, ``epochs``, ``lr``, ``minibatch``,
@@ -132,51 +106,34 @@ class KickstartAgent(PPOAgent):
         warmup_frames: int,
         kl_coeff: float,
         kl_decay_frames: int | None,
-        balance: bool = False,
         aggregate: int | None = None,
         kl_hold_frames: int = 0,
         kl_floor: float = 0.0,
-        kl_floor_scope: str = "all",
-        corrections: str | None = None,
-        corrections_coeff: float = 1.0,
-        swerve_weight: float = 1.0,
         refit: Mapping[str, Any] | None = None,
     ) -> None:
         check("teacher", teacher, Check(lambda value: isinstance(value, nn.Module), "a teacher node (_target_)"))
-        check("balance", balance, BOOLEAN)
-        self.balance = balance
         check("aggregate", aggregate, Optional(POSITIVE_INT))
-        self.aggregate_size, self.aggregate = aggregate, None
+        self.aggregate_size: int | None = aggregate
+        self.aggregate: ReplayBuffer | None = None
         check("warmup_frames", warmup_frames, NON_NEGATIVE_INT)
         check("kl_decay_frames", kl_decay_frames, Optional(NON_NEGATIVE_INT))
         check("kl_hold_frames", kl_hold_frames, NON_NEGATIVE_INT)
         check("kl_coeff", kl_coeff, NON_NEGATIVE)
         floor = Check(lambda value: NON_NEGATIVE.allows(value) and value <= kl_coeff, f"in [0, kl_coeff={kl_coeff}]")
         check("kl_floor", kl_floor, floor)
-        check("kl_floor_scope", kl_floor_scope, OneOf(FLOOR_SCOPES))
-        self.kl_floor, self.kl_floor_scope = float(kl_floor), kl_floor_scope
-        check("corrections", corrections, Optional(Check(lambda value: isinstance(value, str), "a file path")))
-        check("corrections_coeff", corrections_coeff, NON_NEGATIVE)
-        self.fixes = None if corrections is None else load_corrections(Path(corrections))
-        self.corrections_coeff, self.corrections = float(corrections_coeff), None
-        check("swerve_weight", swerve_weight, NON_NEGATIVE)
-        if swerve_weight != 1.0 and getattr(teacher, "last_ttc", None) is None:
-            raise ConfigError("swerve_weight: it weights the teacher's swerves; give the teacher a last_ttc as well")
-        self.swerve_weight = float(swerve_weight)
+        check_schedule(kl_decay_frames, kl_hold_frames, kl_floor)
+        self.kl_floor = float(kl_floor)
         self.refit_pass = None if refit is None else refit_settings(refit, aggregate, teacher)
         self.teacher, self.warmup_frames = teacher, warmup_frames
         self.kl_coeff, self.kl_decay_frames, self.kl_hold_frames = float(kl_coeff), kl_decay_frames, kl_hold_frames
         self.frames = 0  # collected and trained on so far
-        self.class_weights: torch.Tensor | None = None
 
     def build(self, obs_dim: int, n_actions: int, ppo: Any, model: Any, device: torch.device) -> None:
         super().build(obs_dim, n_actions, ppo, model, device)
         self.teacher = self.teacher.to(device)
         self.gate = TeacherGate(self.actor, self.teacher).to(device)
         if self.aggregate_size is not None:
-            self.aggregate = Aggregate(self.aggregate_size, obs_dim, device)
-        if self.fixes is not None:
-            self.corrections = corrections_ring(self.fixes, obs_dim, device)
+            self.aggregate = dagger_dataset(self.aggregate_size, obs_dim, device)
         self.gate.warm.fill_(self.warm)
 
     @property
@@ -188,68 +145,23 @@ class KickstartAgent(PPOAgent):
         """Whether the next batch belongs to the warm start."""
         return self.frames < self.warmup_frames
 
-    def kl_weight(self, frames: int, floored: bool = True) -> float:
+    def kl_weight(self, frames: int) -> float:
         """The teacher term's weight for a batch collected after ``frames`` frames: 0 in the warm start (its
         losses are others) and with 0 decay frames, then ``kl_coeff`` for ``kl_hold_frames``, falling linearly
-        over ``kl_decay_frames`` (held if ``None``) to ``kl_floor``, or to 0 outside the floor's scope
-        (``floored`` false)."""
+        over ``kl_decay_frames`` (held if ``None``) to ``kl_floor``."""
         if frames < self.warmup_frames or self.kl_decay_frames == 0:
             return 0.0
         decayed = frames - self.warmup_frames - self.kl_hold_frames
         if self.kl_decay_frames is None or decayed < 0:
             return self.kl_coeff
-        end = self.kl_floor if floored or self.kl_floor_scope == "all" else 0.0
-        return end + (self.kl_coeff - end) * max(0.0, 1.0 - decayed / self.kl_decay_frames)
+        return self.kl_floor + (self.kl_coeff - self.kl_floor) * max(0.0, 1.0 - decayed / self.kl_decay_frames)
 
-    def teacher_loss(self, batch: TensorDictBase, outside: float | None = None) -> torch.Tensor:
+    def teacher_loss(self, batch: TensorDictBase) -> torch.Tensor:
         """The cross-entropy of the policy toward the teacher's actions on ``batch``, or, with ``aggregate``, on
-        as many states drawn from the aggregated dataset. With ``outside``, the states outside the floor's scope
-        count that much (those inside count 1), so that the term times the floored weight gives each state its
-        own weight. With ``corrections``, their cross-entropy is added, times ``corrections_coeff``."""
-        if self.corrections is not None:
-            fixes = self.corrections.sample(batch.shape[0])
-            fixed = nn.functional.cross_entropy(policy_logits(self.actor, fixes), fixes["teacher_action"])
-            return self.imitation(batch, outside) + self.corrections_coeff * fixed
-        return self.imitation(batch, outside)
-
-    def imitation(self, batch: TensorDictBase, outside: float | None = None) -> torch.Tensor:
-        """The teacher term without the corrections."""
+        as many states drawn from the aggregated dataset."""
         if self.aggregate is not None:
             batch = self.aggregate.sample(batch.shape[0])
-        logits = policy_logits(self.actor, batch)
-        target = batch["teacher_action"]
-        weights = self.state_weights(batch["observation"], target, logits.detach().argmax(-1), outside)
-        if weights is None:
-            return nn.functional.cross_entropy(logits, target, weight=self.class_weights)
-        each = nn.functional.cross_entropy(logits, target, weight=self.class_weights, reduction="none")
-        total = self.class_weights[target].sum() if self.class_weights is not None else target.new_tensor(len(target))
-        return (each * weights).sum() / total
-
-    def state_weights(
-        self, observation: torch.Tensor, target: torch.Tensor, proposed: torch.Tensor, outside: float | None
-    ) -> torch.Tensor | None:
-        """Each state's weight in the teacher term, beyond the class weights: ``outside`` off the floor's scope
-        (where neither ``target`` nor the policy's ``proposed`` action changes lanes), times ``swerve_weight``
-        where the teacher swerves; ``None`` where every state counts 1."""
-        weights = None
-        if outside is not None:
-            weights = torch.where(lane_change(target) | lane_change(proposed), 1.0, outside)
-        if self.swerve_weight != 1.0:
-            swerves = torch.where(self.teacher.swerving(observation), self.swerve_weight, 1.0)
-            weights = swerves if weights is None else weights * swerves
-        return weights
-
-    def set_class_weights(self, teacher_action: torch.Tensor, n_actions: int) -> None:
-        """With ``balance``: per action, the batch's size over (the actions it holds x that action's count); each
-        action present then weighs the same in total. Without: no weights."""
-        if not self.balance:
-            self.class_weights = None
-            return
-        counts = torch.bincount(teacher_action.reshape(-1), minlength=n_actions).to(torch.float32)
-        present = counts > 0
-        weights = torch.zeros(n_actions, device=counts.device)
-        weights[present] = counts.sum() / (present.sum() * counts[present])
-        self.class_weights = weights
+        return nn.functional.cross_entropy(policy_logits(self.actor, batch), batch["teacher_action"])
 
     def update(self, data: TensorDictBase) -> dict[str, float]:
         """A warm-start update or a PPO update (with the teacher term while its weight is above 0)."""
@@ -258,32 +170,25 @@ class KickstartAgent(PPOAgent):
             teacher_action = data["teacher_action"].reshape(-1)
             agreement = (logits.argmax(-1) == teacher_action).float().mean()
             driven = (data["action"].reshape(-1) == teacher_action).float().mean()
-            corrected = {} if self.corrections is None else {"kickstart/corrected": self.corrected()}
             swerves = self.swerves(data["observation"].reshape(logits.shape[0], -1), logits, teacher_action)
         weight, warm = self.kl_weight(self.frames), self.warm
-        outside = self.kl_weight(self.frames, floored=False)
-        share = None if outside == weight else outside / weight  # the outside states' weight, relative
         if self.aggregate is not None:
-            self.aggregate.add(data["observation"], data["teacher_action"])
-        labels = data["teacher_action"] if self.aggregate is None else self.aggregate.labels()
-        self.set_class_weights(labels, logits.shape[-1])  # over what the teacher term is drawn from
+            add(self.aggregate, data["observation"], data["teacher_action"])
         if warm:
             metrics = self.warm_update(data)
         else:
-            extra = None if weight == 0 else lambda batch: {"loss_teacher": weight * self.teacher_loss(batch, share)}
+            extra = None if weight == 0 else lambda batch: {"loss_teacher": weight * self.teacher_loss(batch)}
             metrics = self.ppo_step(data, extra)
             if extra is not None:
-                metrics["loss/teacher"] /= weight  # logged without the (floored) weight
+                metrics["loss/teacher"] /= weight  # logged without the weight
         self.update_norms(data)
         self.frames += data.numel()
         self.gate.warm.fill_(self.warm)
         return metrics | {
             "kickstart/kl_weight": weight,
-            "kickstart/kl_weight_outside": outside,
             "kickstart/agreement": float(agreement),
             "kickstart/teacher_share": float(driven),
             "kickstart/warm": float(warm),
-            **corrected,
             **swerves,
         }
 
@@ -295,12 +200,6 @@ class KickstartAgent(PPOAgent):
         swerving = self.teacher.swerving(observation)
         agreed = swerving & (logits.argmax(-1) == teacher_action)
         return {"kickstart/swerves": float(swerving.sum()), "kickstart/swerves_agreed": float(agreed.sum())}
-
-    def corrected(self) -> float:
-        """The share of the corrections' states where the policy's most likely action is the corrected one."""
-        states = TensorDict({"observation": self.corrections.observation}, batch_size=[len(self.corrections)])
-        logits = policy_logits(self.actor, states)
-        return float((logits.argmax(-1) == self.corrections.teacher_action).float().mean())
 
     def warm_update(self, data: TensorDictBase) -> dict[str, float]:
         """Behaviour cloning of the actor and value regression of the critic, on a batch the teacher drove."""
@@ -336,7 +235,7 @@ class KickstartAgent(PPOAgent):
         before the pass and after each epoch (:func:`~safedrive.agents.refit.refit`)."""
         if self.refit_pass is None:
             return None
-        observation, taught = self.aggregate.observation[: len(self.aggregate)], self.aggregate.labels()
+        observation, taught = contents(self.aggregate)
         return refit(self.actor.train(), self.teacher, observation, taught, self.refit_pass, step)
 
     def finish_steps(self) -> int:
@@ -347,14 +246,14 @@ class KickstartAgent(PPOAgent):
     def state_dict(self) -> dict[str, Any]:
         kickstart: dict[str, Any] = {"frames": self.frames}
         if self.aggregate is not None:
-            kickstart["aggregate"] = self.aggregate.state_dict()
+            kickstart["aggregate"] = dataset_state(self.aggregate)
         return {**super().state_dict(), "kickstart": kickstart}
 
     def load_state_dict(self, state: Mapping[str, Any]) -> None:
         super().load_state_dict(state)
         self.frames = int(state["kickstart"]["frames"])
         if self.aggregate is not None:
-            self.aggregate.load_state_dict(state["kickstart"]["aggregate"])
+            self.aggregate = from_state(state["kickstart"]["aggregate"], next(self.actor.parameters()).device)
         self.gate.warm.fill_(self.warm)
 
 
@@ -375,23 +274,10 @@ def refit_settings(keys: Mapping[str, Any], aggregate: int | None, teacher: Teac
     return settings
 
 
-def load_corrections(path: Path) -> dict[str, torch.Tensor]:
-    """The states and corrected actions of a ``corrections.pt``; a missing or malformed file is refused as the
-    ``corrections`` argument."""
-    wanted = "a corrections.pt file of safedrive.hindsight, with corrections in it"
-    if not path.is_file():
-        raise ArgumentError("corrections", str(path), wanted)
-    saved = torch.load(path, weights_only=True)
-    if not isinstance(saved, dict) or not {"observation", "action"} <= saved.keys() or len(saved["action"]) == 0:
-        raise ArgumentError("corrections", str(path), wanted)
-    return {"observation": saved["observation"].float(), "action": saved["action"].long()}
-
-
-def corrections_ring(fixes: dict[str, torch.Tensor], obs_dim: int, device: torch.device) -> Aggregate:
-    """The corrections as a full :class:`Aggregate`, for drawing minibatches; their width must be the env's."""
-    width = fixes["observation"].shape[-1]
-    if width != obs_dim:
-        raise ConfigError(f"variant.agent.corrections: its states are {width} wide, the env's {obs_dim}")
-    ring = Aggregate(len(fixes["action"]), obs_dim, device)
-    ring.add(fixes["observation"].to(device), fixes["action"].to(device))
-    return ring
+def check_schedule(kl_decay_frames: int | None, kl_hold_frames: int, kl_floor: float) -> None:
+    """Refuses a teacher-term schedule that names a hold or a floor but gives no term at all (0 decay frames)."""
+    if kl_decay_frames == 0 and (kl_hold_frames > 0 or kl_floor > 0):
+        raise ConfigError(
+            f"kl_decay_frames=0 gives no teacher term, yet kl_hold_frames={kl_hold_frames} and kl_floor={kl_floor:g} "
+            "ask for one; give kl_decay_frames > 0 (or null: held at kl_coeff), or set both to 0"
+        )

@@ -30,14 +30,9 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         cost_gamma: as :class:`~safedrive.agents.lagrangian.LagrangianAgent`.
         cost_lambda: as :class:`~safedrive.agents.lagrangian.LagrangianAgent`.
         multiplier: as :class:`~safedrive.agents.lagrangian.LagrangianAgent`.
-        balance: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         aggregate: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         kl_hold_frames: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         kl_floor: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
-        kl_floor_scope: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
-        corrections: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
-        corrections_coeff: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
-        swerve_weight: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
         refit: as :class:`~safedrive.agents.kickstart.KickstartAgent`.
     """
 
@@ -51,14 +46,9 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
         cost_gamma: float,
         cost_lambda: float,
         multiplier: Mapping[str, Any],
-        balance: bool = False,
         aggregate: int | None = None,
         kl_hold_frames: int = 0,
         kl_floor: float = 0.0,
-        kl_floor_scope: str = "all",
-        corrections: str | None = None,
-        corrections_coeff: float = 1.0,
-        swerve_weight: float = 1.0,
         refit: Mapping[str, Any] | None = None,
     ) -> None:
         KickstartAgent.__init__(
@@ -67,14 +57,9 @@ class KickstartLagrangianAgent(KickstartAgent, LagrangianAgent):
             warmup_frames,
             kl_coeff,
             kl_decay_frames,
-            balance,
-            aggregate,
-            kl_hold_frames,
-            kl_floor,
-            kl_floor_scope,
-            corrections,
-            corrections_coeff,
-            swerve_weight,
-            refit,
+            aggregate=aggregate,
+            kl_hold_frames=kl_hold_frames,
+            kl_floor=kl_floor,
+            refit=refit,
         )
         LagrangianAgent.__init__(self, cost_limit, cost_gamma, cost_lambda, multiplier)

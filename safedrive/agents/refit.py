@@ -22,6 +22,7 @@ import torch
 from tensordict import TensorDict
 from torch import nn
 
+from safedrive.agents.aggregate import contents, from_state
 from safedrive.common.errors import ConfigError
 from safedrive.models.networks import policy_logits
 from safedrive.policies.rule import lane_change
@@ -48,11 +49,11 @@ class RefitSettings:
 def aggregated(state: dict[str, Any]) -> tuple[torch.Tensor, torch.Tensor]:
     """The observations and teacher actions of a checkpoint's aggregated dataset; a checkpoint without one (not a
     kickstart run with ``variant.agent.aggregate``) is an error."""
-    ring = state.get("kickstart", {}).get("aggregate")
-    if ring is None:
+    saved = state.get("kickstart", {}).get("aggregate")
+    if saved is None:
         raise ConfigError("its checkpoint holds no aggregated dataset: train with variant.agent.aggregate")
-    filled = min(int(ring["added"]), len(ring["teacher_action"]))
-    return ring["observation"][:filled].float(), ring["teacher_action"][:filled].long()
+    observation, taught = contents(from_state(saved, torch.device("cpu")))
+    return observation.float(), taught.long()
 
 
 def best_actions(actor: Any, observation: torch.Tensor) -> torch.Tensor:

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from safedrive.envs.backends._envpool_env import add_headings
+from safedrive.envs.backends.envpool import flat_observation
 from safedrive.envs.highway import N_ACTIONS
 
 Policy = Callable[[torch.Tensor], torch.Tensor]  # a flat observation -> a meta-action (a 0-d tensor)
@@ -63,7 +63,7 @@ class Episode:
 
     @staticmethod
     def _flat(obs: np.ndarray) -> torch.Tensor:
-        return add_headings(torch.from_numpy(obs[0])).flatten()
+        return flat_observation(obs[0])
 
     def step(self, action: int) -> None:
         obs, _, terminated, truncated, info = self.pool.step(np.array([action], dtype=np.int32))

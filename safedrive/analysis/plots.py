@@ -2,22 +2,26 @@
 
 from __future__ import annotations
 
+import io
 import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import matplotlib
+import matplotlib.figure
 import matplotlib.ticker
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from PIL import Image
 from scipy import stats
 
 from safedrive.analysis.stats import mean_ci
 from safedrive.config import variants
 
 DPI = 100
+PALETTE = 64  # colours in a saved figure
 CURVE_SIZE = (11.0, 4.0)  # inches: 1100 x 400 pixels
 SINGLE_SIZE = (7.0, 4.5)  # 700 x 450 pixels
 # The training metric of each panel of :func:`learning_figure` -> the evaluation metric of its reference lines.
@@ -25,6 +29,16 @@ LEARNING_METRICS = {"train/env_return": "env_return", "train/collisions_per_100k
 REFERENCE_COLOURS = ["black", "#7f7f7f", "#bcbd22"]
 STYLES = ("-", ":", "--")
 EXTRA = ["#ff7f0e", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf"]
+
+
+def save(fig: matplotlib.figure.Figure, path: Path, dpi: float = DPI) -> None:
+    """Writes ``fig`` to ``path`` as a PNG of 64 palette colours: a line plot loses nothing visible, and the file is
+    a third of matplotlib's own, so that committed figures stay small."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    buffer.seek(0)
+    with Image.open(buffer) as image:
+        image.convert("RGB").quantize(colors=PALETTE, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
 
 
 def colour(variant: str, order: Sequence[str]) -> str:
@@ -76,7 +90,7 @@ def training_figure(
     for ax in (left, right):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    save(fig, path)
     plt.close(fig)
 
 
@@ -95,7 +109,7 @@ def length_boxplot(path: Path, samples: Mapping[str, np.ndarray], order: Sequenc
     )
     ax.grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    save(fig, path)
     plt.close(fig)
 
 
@@ -112,7 +126,7 @@ def metric_figure(
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
+    save(fig, path)
     plt.close(fig)
 
 
@@ -198,7 +212,7 @@ def learning_figure(
         ax.legend(fontsize=7)
     axes[0].set_title("training episodes (the training env); dashed: the references, evaluated", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path)
+    save(fig, path)
     plt.close(fig)
 
 
@@ -219,5 +233,5 @@ def _finish(fig: plt.Figure, ax: plt.Axes, path: Path, xlabel: str, ylabel: str)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path)
+    save(fig, path)
     plt.close(fig)

@@ -4,9 +4,12 @@ Runs written before safedrive's modules moved into sub-packages name their agent
 old module paths; runs written before ``model.name`` have a model node of the MLP's keys only, runs written
 before ``ppo.lr_schedule`` trained at a constant rate, and runs written before ``model.closing``,
 ``ppo.lr_frames``, a kickstart agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor``, ``corrections``,
-``swerve_weight`` and ``refit``, ``env.charge_lane_changes`` and ``seed_blocks`` trained without them.
-:func:`upgrade` maps those ``_target_`` paths to today's and fills in the missing keys as those runs had them,
-so that old runs still evaluate, resume and report; every reader of a saved config goes through it.
+``swerve_weight`` and ``refit``, ``env.charge_lane_changes`` and ``seed_blocks`` trained without them; and runs
+written before the kickstart agent's retired keys (``balance``, ``corrections``, ``corrections_coeff``,
+``swerve_weight``, ``kl_floor_scope``) name them. :func:`upgrade` maps those ``_target_`` paths to today's, fills
+in the missing keys as those runs had them and drops a retired key where it holds the value that changed
+nothing, so that old runs still evaluate, resume and report; every reader of a saved config goes through it. A
+run that set a retired key otherwise keeps it, and the agent refuses it by name.
 
 >>> upgrade({"variant": {"agent": {"_target_": "safedrive.lagrangian.LagrangianAgent", "cost_limit": 0.1}}})
 {'variant': {'agent': {'_target_': 'safedrive.agents.lagrangian.LagrangianAgent', 'cost_limit': 0.1}}}
@@ -18,7 +21,9 @@ so that old runs still evaluate, resume and report; every reader of a saved conf
 {'closing': False, 'name': 'attention', 'heads': 2}
 >>> kickstart = {"_target_": "safedrive.agents.kickstart.KickstartAgent"}
 >>> sorted(upgrade({"variant": {"agent": kickstart}})["variant"]["agent"].items())  # doctest: +ELLIPSIS
-[('_target_', ...), ('aggregate', None), ('corrections', None), ('corrections_coeff', 1.0), ('kl_floor', 0.0), ...]
+[('_target_', ...), ('aggregate', None), ('kl_floor', 0.0), ('kl_hold_frames', 0), ('refit', None)]
+>>> sorted(upgrade({"variant": {"agent": {**kickstart, "balance": False, "swerve_weight": 3.0}}})["variant"]["agent"])
+['_target_', 'aggregate', 'kl_floor', 'kl_hold_frames', 'refit', 'swerve_weight']
 >>> upgrade({"env": {"id": "highway-v0"}})["env"]
 {'charge_lane_changes': False, 'id': 'highway-v0'}
 >>> upgrade({"seed": 1})
@@ -52,15 +57,14 @@ OLD_PPO = {"lr_schedule": "constant", "lr_final": 0.0}
 # feature (off), the kickstart agents' aggregated dataset (none), teacher-term hold (0 frames), floor (0, on all
 # states), hindsight corrections (none) and swerve weight (1), and the lane-change charge (off).
 OLD_MODEL_CLOSING = {"closing": False}
-OLD_KICKSTART = {
-    "aggregate": None,
-    "kl_hold_frames": 0,
-    "kl_floor": 0.0,
+OLD_KICKSTART = {"aggregate": None, "kl_hold_frames": 0, "kl_floor": 0.0, "refit": None}
+# The kickstart agents' retired keys, each with the value at which it changed nothing.
+RETIRED_KICKSTART = {
+    "balance": False,
     "kl_floor_scope": "all",
     "corrections": None,
     "corrections_coeff": 1.0,
     "swerve_weight": 1.0,
-    "refit": None,
 }
 OLD_ENV = {"charge_lane_changes": False}
 OLD_PPO_FRAMES = {"lr_frames": None}  # the schedule over the run's own frames
@@ -96,7 +100,9 @@ def _old_agent(config: Any) -> Any:
     variant = config.get("variant") if isinstance(config, Mapping) else None
     agent = variant.get("agent") if isinstance(variant, Mapping) else None
     if isinstance(agent, Mapping) and str(agent.get("_target_", "")).startswith(KICKSTART_AGENTS):
-        return {**config, "variant": {**variant, "agent": {**OLD_KICKSTART, **agent}}}
+        kept = {key: value for key, value in agent.items() if RETIRED_KICKSTART.get(key, value) != value}
+        kept |= {key: value for key, value in agent.items() if key not in RETIRED_KICKSTART}
+        return {**config, "variant": {**variant, "agent": {**OLD_KICKSTART, **kept}}}
     return config
 
 

@@ -2,7 +2,7 @@
 
 About 2,000 or more steps/s per thread. This module maps a highway-env ``config`` onto EnvPool's keywords and
 checks it (:mod:`._envpool_config`); it imports neither EnvPool nor TorchRL (the env is :mod:`._envpool_env`), except
-inside :func:`raw_pool`.
+inside :func:`raw_pool` and :func:`flat_observation`, for the tools that step a pool themselves.
 """
 
 from __future__ import annotations
@@ -83,6 +83,21 @@ class EnvPoolBackend:
         )
 
 
+def pool_keywords(env_id: str, config: Mapping[str, Any]) -> dict[str, Any]:
+    """EnvPool's keywords (what ``envpool.make_gymnasium`` takes) for a highway-env ``config`` of ``env_id``; a key
+    EnvPool does not honour is refused in one line."""
+    return envpool_kwargs(env_id, config)
+
+
+def flat_observation(raw: np.ndarray) -> torch.Tensor:
+    """A raw EnvPool observation (``[..., V, 5]``) as the flat ``observation`` (``[..., 7 V]``) a policy sees."""
+    import torch
+
+    from safedrive.envs.backends._envpool_env import add_headings
+
+    return add_headings(torch.from_numpy(raw)).flatten(-2, -1)
+
+
 def raw_pool(env_id: str, config: Mapping[str, Any], seed: int) -> tuple[Any, Callable[[np.ndarray], torch.Tensor]]:
     """One EnvPool env of a highway-env ``config``, seeded ``seed``, unwrapped: for tools that read its vehicles with
     the pool's ``debug_states`` (:mod:`safedrive.analysis.twin`).
@@ -92,16 +107,9 @@ def raw_pool(env_id: str, config: Mapping[str, Any], seed: int) -> tuple[Any, Ca
         the flat ``observation`` (``[1, 7 V]``) that this backend gives a policy.
     """
     import envpool
-    import torch
-
-    from safedrive.envs.backends._envpool_env import add_headings
 
     pool = envpool.make_gymnasium(env_id, num_envs=1, num_threads=1, seed=seed, **envpool_kwargs(env_id, config))
-
-    def observation(raw: np.ndarray) -> torch.Tensor:
-        return add_headings(torch.from_numpy(raw)).flatten(-2, -1)
-
-    return pool, observation
+    return pool, flat_observation
 
 
 BACKEND = EnvPoolBackend
