@@ -107,6 +107,8 @@ def test_docs_is_a_reference_not_a_store():
     files = [path for path in DOCS.rglob("*") if path.is_file()]
     assert sum(path.stat().st_size for path in files) < 5_000_000
     assert not [path for path in files if path.suffix in (".py", ".pt", ".pth", ".ckpt")]
-    long = {str(page.relative_to(ROOT)): n for page in DOCS.rglob("*.md") if (n := len(page.read_text().splitlines())) > 400}
+    long = {
+        str(page.relative_to(ROOT)): n for page in DOCS.rglob("*.md") if (n := len(page.read_text().splitlines())) > 400
+    }
     assert not long, long
     assert len(README.read_text().splitlines()) <= 250

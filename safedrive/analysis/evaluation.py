@@ -20,19 +20,19 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.envs import ExplorationType
 
-from safedrive.analysis.attribution import ACTION_NAMES, CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
+from safedrive.analysis.attribution import CRASH_CLASSES, action_shares, attribute_crashes, crash_shares
 from safedrive.analysis.episodes import run_episodes
 from safedrive.analysis.stats import Interval, mean_ci, ratio_ci, wilson_ci
 from safedrive.analysis.video import log_videos_to_wandb, record_videos
 from safedrive.common.errors import ConfigError
 from safedrive.common.metric_names import EVAL_METRICS as METRICS
-from safedrive.common.metric_names import FINAL_EVAL
+from safedrive.common.metric_names import FINAL_EVAL, ROAD_METRICS
 from safedrive.config.checkpoint import CHECKPOINT, load_checkpoint
 from safedrive.config.cli import composed
 from safedrive.config.variants import build_transforms
 from safedrive.envs.backend import Backend, backend_class
 from safedrive.envs.factory import make_env
-from safedrive.envs.highway import META_ACTIONS
+from safedrive.envs.highway import ARRIVING_ROADS, META_ACTIONS, STRAIGHT_ROADS, action_names
 from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
 from safedrive.policies.teacher import Teacher
@@ -101,6 +101,21 @@ def summarize(episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[
     }
 
 
+def arrival(last: TensorDictBase, episodes: dict[str, np.ndarray], policy_frequency: float) -> dict[str, Interval]:
+    """On a road whose episode ends at the destination: the share of episodes that arrive (ended by termination with
+    no collision and no deviation), the time the arriving ones take (s), and the collisions per 100 episodes (per
+    100 crossings: distance means little on a 100 m route)."""
+    terminated = last["terminated"].reshape(-1).numpy()
+    arrived = terminated & (episodes["collisions"] == 0) & (episodes["deviations"] == 0)
+    times = episodes["episode_length"][arrived] / policy_frequency
+    nan = float("nan")
+    return {
+        "arrival_rate": wilson_ci(int(arrived.sum()), arrived.size),
+        "time_to_arrive": mean_ci(times) if times.size > 1 else (float(times.mean()) if times.size else nan, nan, nan),
+        "collisions_per_100_episodes": tuple(100 * value for value in mean_ci(episodes["collisions"])),
+    }
+
+
 def deployed_transforms(variant: dict[str, Any], bare: bool) -> list[Any]:
     """The variant's transforms that act in deployment (a shield: ``acts_in_deployment``); none if ``bare``."""
     if bare:
@@ -128,8 +143,13 @@ def measure(
     episodes = episode_columns(last)
     crashed = last["episode_collision"].reshape(-1) > 0
     lanes = int(env_cfg["config"].get("lanes_count", 4))
-    crashes = crash_shares(attribute_crashes(last["observation"][crashed], lanes)) if crashed.any() else {}
-    metrics = summarize(episodes, float(env_cfg["config"].get("policy_frequency", 1)))
+    straight, frequency = env_cfg["id"] in STRAIGHT_ROADS, float(env_cfg["config"].get("policy_frequency", 1))
+    labels = attribute_crashes(last["observation"][crashed], lanes) if straight else ["unknown"] * int(crashed.sum())
+    crashes = crash_shares(labels) if crashed.any() else {}
+    metrics = summarize(episodes, frequency)
+    if env_cfg["id"] in ARRIVING_ROADS:
+        metrics |= arrival(last, episodes, frequency)
+    names = action_names(env_cfg["config"].get("action"))
     return {
         "eval_seed": args.seed,
         "episodes": args.episodes,
@@ -140,7 +160,7 @@ def measure(
         "metrics": {name: dict(zip(("mean", "low", "high"), value, strict=True)) for name, value in metrics.items()},
         "crashes": int(crashed.sum()),
         "crash_attribution": crashes,
-        "action_shares": dict(zip(ACTION_NAMES, action_shares(actions), strict=True)),
+        "action_shares": dict(zip(names, action_shares(actions, len(names)), strict=True)),
         "shielded_share": None if shielded is None else float(shielded.to(torch.float64).mean()),
         "per_episode": {name: values.tolist() for name, values in episodes.items()},
     }
@@ -255,19 +275,19 @@ def teacher_name(args: EvalSetup) -> str:
 
 
 def table(results: Sequence[dict[str, Any]]) -> str:
-    head = "| run | " + " | ".join(METRICS.values()) + " |"
-    lines = [head, "|" + "---|" * (len(METRICS) + 1)]
+    shown = {**METRICS, **{name: text for name, text in ROAD_METRICS.items() if name in results[0]["metrics"]}}
+    head = "| run | " + " | ".join(shown.values()) + " |"
+    lines = [head, "|" + "---|" * (len(shown) + 1)]
     for result in results:
         cells = []
-        for name in METRICS:
+        for name in shown:
             value = result["metrics"][name]
             cells.append(f"{value['mean']:.3g} [{value['low']:.3g}, {value['high']:.3g}]")
         lines.append(f"| {run_label(Path(result['run']))} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "| run | crashes | ego into other | other into ego | unknown | " + " | ".join(ACTION_NAMES) + " | shielded |",
-    ]
-    lines.append("|" + "---|" * (6 + len(ACTION_NAMES)))
+    names = list(results[0]["action_shares"])
+    crash_head = "| run | crashes | ego into other | other into ego | unknown | "
+    lines += ["", crash_head + " | ".join(names) + " | shielded |"]
+    lines.append("|" + "---|" * (6 + len(names)))
     for result in results:
         shares = result["crash_attribution"]
         cells = [f"{shares.get(name, 0.0):.0%}" for name in CRASH_CLASSES]
@@ -306,9 +326,12 @@ def closing_line(run_dir: Path, state: dict[str, Any]) -> str:
     final = run_dir / FINAL_EVAL
     if final.is_file():  # the final evaluation's own numbers, where the run asked for one
         result = json.loads(final.read_text())
-        metrics = {name: result["metrics"][name]["mean"] for name in ("env_return", "collisions_per_100km")}
-        said += (
-            f"; final evaluation ({result['episodes']} episodes): env return {metrics['env_return']:.1f}, "
-            f"{metrics['collisions_per_100km']:.1f} collisions per 100 km"
+        metrics = {name: value["mean"] for name, value in result["metrics"].items()}
+        safety = (
+            f"{metrics['collisions_per_100_episodes']:.1f} collisions per 100 crossings, arrival rate "
+            f"{metrics['arrival_rate']:.2f}"
+            if "arrival_rate" in metrics
+            else f"{metrics['collisions_per_100km']:.1f} collisions per 100 km"
         )
+        said += f"; final evaluation ({result['episodes']} episodes): env return {metrics['env_return']:.1f}, {safety}"
     return f"{run_dir}: {state['frames']} frames, {said}; evaluate: python -m safedrive.evaluate {run_dir}"

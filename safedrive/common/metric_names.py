@@ -28,6 +28,12 @@ EVAL_METRICS = {
     "distance": "distance (m)",
     "collisions_per_100km": "collisions / 100 km",
 }
+# The metrics of a road whose episode ends at the destination (safedrive.envs.highway.ARRIVING_ROADS), beside those.
+ROAD_METRICS = {
+    "arrival_rate": "arrival rate",
+    "time_to_arrive": "time to arrive (s)",
+    "collisions_per_100_episodes": "collisions / 100 crossings",
+}
 # Who ran into whom, from the last observation of a crashed episode (safedrive.analysis.attribution).
 CRASH_CLASSES = ("ego_into_other", "other_into_ego", "unknown")
 # The final evaluation of a run (``final_eval``): the objectives of a tuning study are read there.

@@ -21,6 +21,12 @@ if TYPE_CHECKING:
 
 DEVIATION_MODES = ("road", "lateral")
 
+# The roads whose geometry the reference rule, the TTC shield, the teacher and crash attribution assume: a straight
+# road of parallel lanes along x, the ego's observation relative to it. Elsewhere they are refused, or say unknown.
+STRAIGHT_ROADS = ("highway-v0", "highway-fast-v0")
+# The roads whose episode ends when the ego reaches its destination: an ended episode with no crash has arrived.
+ARRIVING_ROADS = ("intersection-v0",)
+
 # The Kinematics features safedrive observes, per vehicle, on every backend.
 FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
 # highway_env.envs.common.action.DiscreteMetaAction.ACTIONS_ALL, in index order
@@ -28,6 +34,29 @@ ACTION_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER")
 N_ACTIONS = len(ACTION_NAMES)
 # The command-line names of the meta-actions (``evaluate --constant slower``): lower case, no ``LANE_``.
 META_ACTIONS = {name.lower().removeprefix("lane_"): index for index, name in enumerate(ACTION_NAMES)}
+
+# highway_env DiscreteMetaAction.ACTIONS_LONGI and ACTIONS_LAT: the actions of a longitudinal-only (lateral: false)
+# or lateral-only (longitudinal: false) meta-action space, in index order
+LONGITUDINAL_NAMES = ("SLOWER", "IDLE", "FASTER")
+LATERAL_NAMES = ("LANE_LEFT", "IDLE", "LANE_RIGHT")
+
+
+def action_names(action: dict | None) -> tuple[str, ...]:
+    """The meta-actions of an ``env.config.action`` node, in index order.
+
+    >>> action_names({"type": "DiscreteMetaAction", "longitudinal": True, "lateral": False})
+    ('SLOWER', 'IDLE', 'FASTER')
+    >>> len(action_names(None))
+    5
+    """
+    action = action or {}
+    longitudinal, lateral = action.get("longitudinal", True), action.get("lateral", True)
+    if longitudinal and not lateral:
+        return LONGITUDINAL_NAMES
+    if lateral and not longitudinal:
+        return LATERAL_NAMES
+    return ACTION_NAMES
+
 
 MAX_SPEED = 40.0  # highway_env Vehicle.MAX_SPEED, m/s
 LANE_WIDTH = 4.0  # highway_env AbstractLane.DEFAULT_WIDTH, m

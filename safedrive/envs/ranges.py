@@ -1,7 +1,10 @@
-"""Physical ranges of the highway-env ``env.config`` keys that safedrive passes on, on either backend.
+"""Physical ranges of the highway-env ``env.config`` keys that safedrive passes on, on either backend, for every
+road (``highway-v0``, ``highway-fast-v0``, ``merge-v0``, ``roundabout-v0``, ``intersection-v0``).
 
 One table, checked before any env is built: EnvPool's C++ highway crashes the process on some values
-(``observation.vehicles_count=0``), and both simulators hang or fail late on others.
+(``observation.vehicles_count=0``), and both simulators hang or fail late on others. A key means the same on every
+road that reads it; which keys a road reads is the backend's check (``env.config.<key>`` must be a key of the road's
+config).
 """
 
 from __future__ import annotations
@@ -33,6 +36,16 @@ HIGHWAY_RANGES = {
     "policy_frequency": Number(1, 1000, integer=True),
     "ego_spacing": Number(0, 100, low_open=True),
     "initial_lane_id": Optional(Number(0, 9, integer=True)),
+    # merge-v0
+    "merging_speed_reward": FINITE,
+    # roundabout-v0
+    "incoming_vehicle_destination": Optional(Number(0, 3, integer=True)),
+    # intersection-v0
+    "arrived_reward": FINITE,
+    "spawn_probability": Number(0, 1),
+    "initial_vehicle_count": Number(0, 50, integer=True),
+    "destination": Optional(OneOf(("o0", "o1", "o2", "o3"))),
+    "controlled_vehicles": Check(lambda v: v == 1, "1 (safedrive drives one vehicle)"),
 }
 OBSERVATION_RANGES = {"vehicles_count": Number(1, 100, integer=True)}
 

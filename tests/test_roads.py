@@ -1,0 +1,147 @@
+"""Roads other than highway-v0 (``env=merge``, ``roundabout``, ``intersection``, ``highway_fast``): each group composes
+and builds on the gym backend with its road's observation and actions, a key the road does not read and the
+policies that assume a straight road are refused in one line before any env is built, and the intersection's
+evaluation reports arrivals, computed here by hand."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from conftest import assert_one_line_error, compose_cfg, env_of
+from tensordict import TensorDict
+
+import safedrive.training.trainer
+from safedrive.analysis.evaluation import arrival, final_objectives
+from safedrive.config.checkpoint import load_checkpoint
+from safedrive.config.schema import check_config
+from safedrive.envs.highway import action_names
+
+GYM = ["backend=gym", "backend.num_workers=1"]
+ROADS = {
+    "merge": ("merge-v0", 5, 10),
+    "roundabout": ("roundabout-v0", 5, 10),
+    "intersection": ("intersection-v0", 3, 15),
+    "highway_fast": ("highway-fast-v0", 5, 10),
+}
+
+
+@pytest.mark.parametrize("group", sorted(ROADS))
+def test_each_road_builds_with_its_own_observation_and_actions(group):
+    env_id, n_actions, vehicles = ROADS[group]
+    cfg = compose_cfg(*GYM, f"env={group}")
+    assert check_config(cfg).env.id == env_id
+    env = env_of(cfg, seed=3)
+    try:
+        assert env.action_spec.space.n == n_actions
+        assert env.observation_spec["observation"].shape[-1] == 7 * vehicles  # presence, x, y, vx, vy, cos_h, sin_h
+        step = env.rand_step(env.reset())
+        assert step["next", "collision"].dtype == torch.bool and step["next", "deviation"].dtype == torch.bool
+    finally:
+        env.close()
+
+
+def test_a_key_the_road_does_not_read_is_one_line():
+    assert_one_line_error(
+        [*GYM, "env=merge", "+env.config.lanes_count=3"],
+        "env.config.lanes_count=3 is not allowed; env.config.lanes_count must be a key of merge-v0's config: ",
+    )
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        (
+            "env.config.controlled_vehicles=2",
+            "env.config.controlled_vehicles=2 is not allowed; env.config.contr",
+        ),
+        ("env.config.spawn_probability=1.5", "env.config.spawn_probability=1.5 is not allowed; env.config.spawn"),
+        ("env.config.destination=o7", "env.config.destination='o7' is not allowed; env.config.destination must be"),
+    ],
+)
+def test_the_intersections_keys_have_ranges(override, message):
+    assert_one_line_error([*GYM, "env=intersection", override], message)
+
+
+@pytest.mark.parametrize(
+    "variant, policy",
+    [
+        ("shield", "safedrive.policies.rule.TTCShield"),
+        ("kickstart", "safedrive.policies.teacher.Teacher"),
+        ("lagrangian_shield", "safedrive.policies.rule.TTCShield"),
+    ],
+)
+def test_the_straight_road_policies_are_refused_on_another_road(variant, policy):
+    assert_one_line_error(
+        [*GYM, "env=intersection", f"variant={variant}"],
+        f"env.id='intersection-v0' is not allowed; env.id must be one of highway-v0, highway-fast-v0 for "
+        f"variant={variant}: its {policy} assumes",
+    )
+
+
+def test_the_constraints_are_allowed_on_every_road():
+    for group in ROADS:
+        for variant in ("soft", "hard", "lagrangian"):
+            check_config(compose_cfg(*GYM, f"env={group}", f"variant={variant}"))
+
+
+def test_envpool_and_a_final_evaluation_on_it_refuse_the_other_roads_before_training():
+    assert_one_line_error(
+        ["env=merge"], "env.id='merge-v0' is not available with backend=envpool; allowed: highway-v0, highway-fast-v0"
+    )
+    assert_one_line_error(
+        [*GYM, "env=roundabout", "final_eval.episodes=5"],
+        "final_eval.backend='envpool' is not allowed; final_eval.backend must be a backend that has "
+        "env.id=roundabout-v0: gym",
+    )
+
+
+def test_the_intersections_actions_are_longitudinal():
+    cfg = compose_cfg(*GYM, "env=intersection")
+    assert action_names(dict(cfg.env.config.action)) == ("SLOWER", "IDLE", "FASTER")
+    assert len(action_names(dict(compose_cfg(*GYM, "env=merge").env.config.action))) == 5
+
+
+def test_arrival_by_hand():
+    """Five ended episodes: arrived (terminated, clean; 10 steps), crashed, truncated, off the road, arrived (6
+    steps): 2 of 5 arrive, in 8 s on average at 1 policy step per second; 1 crash in 5 is 20 per 100 crossings."""
+    last = TensorDict({"terminated": torch.tensor([[True], [True], [False], [True], [True]])}, [5])
+    episodes = {
+        "collisions": torch.tensor([0.0, 1, 0, 0, 0]).numpy(),
+        "deviations": torch.tensor([0.0, 0, 0, 1, 0]).numpy(),
+        "episode_length": torch.tensor([10.0, 5, 13, 7, 6]).numpy(),
+    }
+    metrics = arrival(last, episodes, policy_frequency=1.0)
+    assert metrics["arrival_rate"][0] == pytest.approx(0.4)
+    assert metrics["time_to_arrive"][0] == pytest.approx(8.0)
+    assert metrics["collisions_per_100_episodes"][0] == pytest.approx(20.0)
+    assert arrival(last, episodes, policy_frequency=2.0)["time_to_arrive"][0] == pytest.approx(4.0)
+
+
+@pytest.mark.slow
+def test_a_tiny_intersection_run_trains_and_reports_its_arrivals(tmp_path):
+    run = tmp_path / "run"
+    overrides = [
+        *GYM,
+        "env=intersection",
+        "variant=lagrangian",
+        "ppo.total_frames=64",
+        "ppo.frames_per_batch=32",
+        "ppo.minibatch_size=16",
+        "ppo.num_epochs=1",
+        "final_eval.episodes=4",
+        "final_eval.backend=gym",
+        "final_eval.num_envs=1",
+        "logger=csv",
+    ]
+    cfg = compose_cfg(*overrides)
+    safedrive.training.trainer.train(cfg, run)
+    objectives = final_objectives(cfg, run, load_checkpoint(run / "checkpoint.pt"))  # as safedrive.train ends
+    result = json.loads((run / "eval_final.json").read_text())
+    assert objectives == [result["metrics"][name]["mean"] for name in cfg.tune.objectives]
+    assert list(result["action_shares"]) == ["SLOWER", "IDLE", "FASTER"]
+    assert 0.0 <= result["metrics"]["arrival_rate"]["mean"] <= 1.0
+    crashes = result["crashes"]
+    assert result["metrics"]["collisions_per_100_episodes"]["mean"] == pytest.approx(100 * crashes / 4)
+    assert crashes == 0 or result["crash_attribution"]["unknown"] == 1.0  # attribution's geometry is the highway's
