@@ -51,11 +51,14 @@ from safedrive.analysis.evaluation import (
 from safedrive.common.errors import ConfigError, OneLineParser
 from safedrive.config.checkpoint import checked_runs
 from safedrive.config.schema import SEED_LIMIT
+from safedrive.config.variants import CONF_DIR
 from safedrive.envs.backend import registry
 from safedrive.envs.highway import META_ACTIONS
 from safedrive.policies.teacher import SIDES
 
 __all__ = ["deployed_transforms", "main", "summarize", "table"]
+
+ROADS = sorted(path.stem for path in (CONF_DIR / "env").glob("*.yaml"))  # the env config groups
 
 
 def build_parser() -> OneLineParser:
@@ -102,6 +105,12 @@ def build_parser() -> OneLineParser:
         help="with --constant --shield: swerve to a lane free ahead, gaps ignored, under this TTC ahead (s)",
     )
     parser.add_argument("--shield", action="store_true", help="with --rule: behind the shield variant's shield")
+    parser.add_argument(
+        "--env",
+        choices=ROADS,
+        default="highway",
+        help="with --rule: the road (an env config group, default highway); off the straight roads --constant alone",
+    )
     parser.add_argument("--stochastic", action="store_true", help="sample actions instead of the most likely one")
     parser.add_argument(
         "--bare", action="store_true", help="the agent alone, without its variant's shield (into eval_bare*.json)"
@@ -133,6 +142,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--change-ttc changes the lanes of a constant meta-action: give --rule --constant as well")
     if (args.first != "left" or args.escape_ttc is not None) and args.change_ttc is None:
         parser.error("--first and --escape-ttc act with the early lane changes: give --change-ttc as well")
+    if args.env != "highway" and not args.rule:
+        parser.error("--env names the road of a reference policy: give --rule as well (a run's road is its own)")
     if args.last_ttc is not None and (args.constant is None or not args.shield):
         parser.error("--last-ttc swerves where the shield brakes: give --rule --constant --shield as well")
     top = SEED_LIMIT - args.num_envs  # EnvPool seeds env i with seed + i, in int32

@@ -13,6 +13,7 @@ from conftest import assert_one_line_error, compose_cfg, env_of
 from tensordict import TensorDict
 
 import safedrive.training.trainer
+from safedrive import evaluate
 from safedrive.analysis.evaluation import arrival, final_objectives
 from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.schema import check_config
@@ -145,3 +146,31 @@ def test_a_tiny_intersection_run_trains_and_reports_its_arrivals(tmp_path):
     crashes = result["crashes"]
     assert result["metrics"]["collisions_per_100_episodes"]["mean"] == pytest.approx(100 * crashes / 4)
     assert crashes == 0 or result["crash_attribution"]["unknown"] == 1.0  # attribution's geometry is the highway's
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--env", "intersection"], "--env=intersection (intersection-v0): the rule, the shield and the early lane"),
+        (["--env", "merge", "--constant", "slower", "--shield"], "--env=merge (merge-v0): the rule, the shield and"),
+        (["--env", "intersection", "--constant", "left", "--backend", "gym"], "--constant=left is not an action of"),
+        (["--env", "roundabout", "--constant", "idle"], "env.id='roundabout-v0' is not available with backend=envpool"),
+    ],
+)
+def test_a_reference_policy_off_its_road_is_one_line(tmp_path, capsys, flags, message):
+    with pytest.raises(SystemExit) as exit_:
+        evaluate.main([str(tmp_path / "ref"), "--rule", *flags])
+    err = capsys.readouterr().err.strip()
+    assert exit_.value.code == 2 and err.startswith(f"error: {message}") and "\n" not in err, err
+    assert not (tmp_path / "ref").exists()  # refused before anything is written
+
+
+@pytest.mark.slow
+def test_stopping_at_the_intersection_is_safe_and_earns_nothing(tmp_path):
+    """Constant SLOWER (target speed 0) on intersection-v0: no crash, no arrival, and a return of 0 (its reward
+    pays for speed and arrival only), on 3 stock episodes."""
+    flags = ["--env", "intersection", "--constant", "slower", "--backend", "gym", "--episodes", "3", "--num-envs", "1"]
+    (result,) = evaluate.main([str(tmp_path / "stop"), "--rule", *flags])
+    metrics = {name: value["mean"] for name, value in result["metrics"].items()}
+    assert result["crashes"] == 0 and metrics["arrival_rate"] == 0.0 and metrics["env_return"] == pytest.approx(0.0)
+    assert result["action_shares"] == {"SLOWER": 1.0, "IDLE": 0.0, "FASTER": 0.0}

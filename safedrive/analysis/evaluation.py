@@ -32,7 +32,7 @@ from safedrive.config.cli import composed
 from safedrive.config.variants import build_transforms
 from safedrive.envs.backend import Backend, backend_class
 from safedrive.envs.factory import make_env
-from safedrive.envs.highway import ARRIVING_ROADS, META_ACTIONS, STRAIGHT_ROADS, action_names
+from safedrive.envs.highway import ACTION_NAMES, ARRIVING_ROADS, META_ACTIONS, STRAIGHT_ROADS, action_names
 from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
 from safedrive.policies.teacher import Teacher
@@ -64,6 +64,7 @@ class EvalSetup:
     escape_ttc: float | None = None
     last_ttc: float | None = None
     shield: bool = False
+    env: str = "highway"
 
 
 def eval_backend(name: str, num_envs: int) -> Backend:
@@ -237,16 +238,28 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     (:mod:`safedrive.policies.rule`), or with ``--constant`` one meta-action throughout (with ``--change-ttc``, changing
     lanes where the rule at that threshold would: :class:`~safedrive.policies.teacher.Teacher`); with ``--shield``,
     behind the shield variant's shield (``conf/variant/shield.yaml``)."""
-    cfg = OmegaConf.to_container(composed(["backend=gym", "variant=shield"]), resolve=True)
+    straight_only = args.constant is None or args.shield or args.change_ttc is not None
+    road = OmegaConf.to_container(composed(["backend=gym", f"env={args.env}"]).env, resolve=True)
+    if straight_only and road["id"] not in STRAIGHT_ROADS:
+        raise ConfigError(
+            f"--env={args.env} ({road['id']}): the rule, the shield and the early lane changes assume a straight "
+            f"road of parallel lanes ({', '.join(STRAIGHT_ROADS)}); on this road give --constant alone"
+        )
+    names = action_names(road["config"].get("action"))
+    if args.constant is not None and ACTION_NAMES[META_ACTIONS[args.constant]] not in names:
+        raise ConfigError(f"--constant={args.constant} is not an action of {road['id']}: {', '.join(names)}")
+    backend_class(args.backend).evaluation(1).check_env(road["id"], road["config"])
+    variant = "variant=shield" if straight_only else "variant=baseline"  # the shield's node holds the road's lanes
+    cfg = OmegaConf.to_container(composed(["backend=gym", f"env={args.env}", variant]), resolve=True)
     env_cfg = cfg["env"]
-    lanes = int(env_cfg["config"]["lanes_count"])
+    lanes = int(env_cfg["config"].get("lanes_count", 1))
     out_dir.mkdir(parents=True, exist_ok=True)
     early = {"change_ttc": args.change_ttc, "first": args.first, "escape_ttc": args.escape_ttc}
     own_shield = args.last_ttc is not None  # the swerve acts on the shield's action: the teacher holds the shield
     if args.constant is None:
         policy, name = rule_actor(lanes, ttc=args.ttc), "rule"
     elif args.change_ttc is None and not own_shield:
-        policy, name = ConstantPolicy(META_ACTIONS[args.constant]), args.constant
+        policy, name = ConstantPolicy(names.index(ACTION_NAMES[META_ACTIONS[args.constant]])), args.constant
     else:
         teacher = Teacher(lanes, args.constant, shield=own_shield, **early, last_ttc=args.last_ttc)
         policy = TensorDictModule(teacher, in_keys=["observation"], out_keys=["action"])
