@@ -14,6 +14,7 @@ command that resumes it; the exit code is 130 or 143. A bad config exits with 2,
 
 from __future__ import annotations
 
+import importlib.util
 import signal
 import sys
 from pathlib import Path
@@ -26,6 +27,11 @@ from safedrive.common.errors import ConfigError, NonFiniteError, Stopped, Termin
 from safedrive.config.cli import check_command_line
 from safedrive.config.resume import resume_config, run_lock
 from safedrive.training.resources import cpu_budget
+
+if importlib.util.find_spec("submitit") is not None:  # the Slurm launcher's polls, quiet without job accounting
+    from safedrive.training.slurm import use_controller_states
+
+    use_controller_states()
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base="1.3")
