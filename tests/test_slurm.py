@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 import pytest
 from conftest import run_scalars
@@ -93,3 +94,53 @@ def test_the_controller_reports_the_finished_jobs_states():
     if accounting_disabled():
         text = subprocess.run(["scontrol", "show", "job", "--oneliner"], capture_output=True, text=True).stdout
         assert controller_states(text)[job_id]["State"] == "COMPLETED"
+
+
+def job_field(job_id: str, name: str) -> str:
+    text = subprocess.run(["scontrol", "show", "job", "--oneliner", job_id], capture_output=True, text=True).stdout
+    return dict(field.split("=", 1) for field in text.split() if "=" in field).get(name, "")
+
+
+def test_a_requeued_job_stops_with_one_line_and_resumes_to_every_frame_once(tmp_path):
+    """``scontrol requeue`` on a running job: Slurm sends SIGCONT and SIGTERM to its steps (SIGKILL after KillWait).
+    The job stops at a batch boundary with the one line of the stop handling (exit 143), Slurm runs it again, and it
+    resumes from its checkpoint: the full frames, each CSV step once."""
+    sweep, frames = tmp_path / "sweep", 16384
+    command = [
+        *(
+            sys.executable,
+            "-m",
+            "safedrive.train",
+            "-m",
+            "hydra/launcher=slurm",
+            f"hydra.launcher.partition={PARTITION}",
+        ),
+        *("hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=2", "seed=1", f"ppo.total_frames={frames}"),
+        *("logger=csv", "progress=false", f"hydra.sweep.dir={sweep}"),
+    ]
+    env = {**os.environ, "WANDB_SILENT": "true"}
+    sweep_process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        run = sweep / "0_baseline_seed1"
+        deadline = time.monotonic() + 300
+        while not (run / "checkpoint.pt").is_file() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        jobs = [path.name for path in (sweep / ".submitit").iterdir() if path.is_dir()]
+        assert len(jobs) == 1, jobs
+        job_id = jobs[0]
+        subprocess.run(["scontrol", "requeue", job_id], check=True, timeout=30)
+        while job_field(job_id, "Restarts") != "1" and time.monotonic() < deadline:
+            time.sleep(0.5)
+        subprocess.run(["scontrol", "update", f"jobid={job_id}", "StartTime=now"], timeout=30)  # no requeue delay
+        assert sweep_process.wait(timeout=600) == 0
+    finally:
+        sweep_process.kill()
+        for path in (sweep / ".submitit").glob("[0-9]*"):
+            subprocess.run(["scancel", path.name], timeout=30)  # a finished job: a no-op
+    state = load_checkpoint(run / "checkpoint.pt")
+    assert state["complete"] and state["frames"] == frames
+    assert job_field(job_id, "Restarts") == "1" and job_field(job_id, "JobState") in ("COMPLETING", "COMPLETED")
+    stops = [line for line in (run / "train.log").read_text().splitlines() if "stopped by SIGTERM" in line]
+    logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.err"))
+    assert len(stops) + logs.count("stopped by SIGTERM at ") >= 1, logs[-2000:]
+    assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
