@@ -34,10 +34,9 @@ from safedrive.analysis.twin import reference_policy as reference
 from safedrive.common.errors import ConfigError
 from safedrive.config.cli import composed
 from safedrive.envs.highway import META_ACTIONS
-from safedrive.policies.teacher import SIDES
 
 REFERENCES = (*sorted(META_ACTIONS), "rule", "teacher")
-TEACHER_FLAGS = ("constant", "shield", "ttc", "change_ttc", "first", "escape_ttc", "last_ttc")
+TEACHER_FLAGS = ("constant", "shield", "ttc", "change_ttc", "last_ttc")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -52,8 +51,6 @@ def build_parser() -> argparse.ArgumentParser:
     teacher.add_argument("--shield", action="store_true", help="behind the time-to-collision shield")
     teacher.add_argument("--ttc", type=float, help="the rule's and the shield's time to collision, s (default 8)")
     teacher.add_argument("--change-ttc", type=float, metavar="S", help="change lanes where the rule at S would")
-    teacher.add_argument("--first", choices=SIDES, help="the adjacent lane an early change tries first (left)")
-    teacher.add_argument("--escape-ttc", type=float, metavar="S", help="FASTER past a vehicle alongside under S")
     teacher.add_argument("--last-ttc", type=float, metavar="S", help="swerve to a lane free ahead under S")
     return parser
 

@@ -7,7 +7,6 @@
     python -m safedrive.evaluate outputs/reference/rule --rule      # the hand-written reference policy
     python -m safedrive.evaluate <dir> --rule --constant slower --shield   # SLOWER throughout, behind the shield
     python -m safedrive.evaluate <dir> --rule --constant slower --change-ttc 20 --shield   # ... changing lanes early
-    python -m safedrive.evaluate <dir> --rule --constant slower --change-ttc 20 --first right --shield  # right first
 
 Each run is evaluated on the plain task: the run's env config with no safety transform, so that every
 variant is measured on the same thing. The policy is deterministic (the most likely meta-action) unless
@@ -54,7 +53,6 @@ from safedrive.config.schema import SEED_LIMIT
 from safedrive.config.variants import CONF_DIR
 from safedrive.envs.backend import registry
 from safedrive.envs.highway import META_ACTIONS
-from safedrive.policies.teacher import SIDES
 
 __all__ = ["deployed_transforms", "main", "summarize", "table"]
 
@@ -85,18 +83,6 @@ def build_parser() -> OneLineParser:
         type=float,
         metavar="S",
         help="with --constant: change to a clear lane where the rule at this time to collision (s) would",
-    )
-    parser.add_argument(
-        "--first",
-        choices=SIDES,
-        default="left",
-        help="with --change-ttc: the adjacent lane the early change tries first (default left)",
-    )
-    parser.add_argument(
-        "--escape-ttc",
-        type=float,
-        metavar="S",
-        help="with --change-ttc: FASTER past a vehicle alongside under this time to collision ahead (s)",
     )
     parser.add_argument(
         "--last-ttc",
@@ -131,7 +117,6 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         ("--video", args.video, 0),
         ("--ttc", args.ttc, 0),
         ("--change-ttc", 0 if args.change_ttc is None else args.change_ttc, 0),
-        ("--escape-ttc", 0 if args.escape_ttc is None else args.escape_ttc, 0),
         ("--last-ttc", 0 if args.last_ttc is None else args.last_ttc, 0),
     ):
         if not value >= low:  # a NaN is refused too
@@ -140,8 +125,6 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         parser.error("--constant and --shield describe a reference policy: give --rule as well")
     if args.change_ttc is not None and args.constant is None:
         parser.error("--change-ttc changes the lanes of a constant meta-action: give --rule --constant as well")
-    if (args.first != "left" or args.escape_ttc is not None) and args.change_ttc is None:
-        parser.error("--first and --escape-ttc act with the early lane changes: give --change-ttc as well")
     if args.env != "highway" and not args.rule:
         parser.error("--env names the road of a reference policy: give --rule as well (a run's road is its own)")
     if args.last_ttc is not None and (args.constant is None or not args.shield):

@@ -19,8 +19,8 @@ from safedrive.policies.teacher import Teacher
 FAR_SLOW = (45.0, 0.0, -2.0)
 
 
-def early(change_ttc: float | None, shield: bool = True, first: str = "left") -> Teacher:
-    return Teacher(LANES, constant="slower", shield=shield, change_ttc=change_ttc, first=first)
+def early(change_ttc: float | None, shield: bool = True) -> Teacher:
+    return Teacher(LANES, constant="slower", shield=shield, change_ttc=change_ttc)
 
 
 @pytest.mark.parametrize(
@@ -40,56 +40,6 @@ def test_early_lane_changes_by_hand(others, lane, change_ttc, expected):
     assert A[expected] == early(change_ttc)(observation(*others, lane=lane)).item()
 
 
-@pytest.mark.parametrize(
-    "others, lane, expected",
-    [
-        ((FAR_SLOW,), 1, "LANE_RIGHT"),  # both neighbours clear: the right one first
-        ((FAR_SLOW, (2.0, 4.0, 0.0)), 1, "LANE_LEFT"),  # a car alongside on the right: the left one
-        ((FAR_SLOW, (50.0, 4.0, -2.0)), 1, "LANE_LEFT"),  # the right lane's own slow car: 22.5 s, under 25 s
-        ((FAR_SLOW,), 2, "LANE_LEFT"),  # no lane to the right of the rightmost
-        ((FAR_SLOW, (2.0, -4.0, 0.0), (-6.0, 4.0, 0.0)), 1, "SLOWER"),  # both sides blocked: keep braking
-        ((), 1, "SLOWER"),  # an empty road: the constant
-        (((25.0, 0.0, -10.0), (2.0, 4.0, 0.0)), 1, "LANE_LEFT"),  # TTC 2 s, the right blocked: the shield's too
-    ],
-)
-def test_right_first_orders_the_early_change_by_hand(others, lane, expected):
-    assert A[expected] == early(25.0, first="right")(observation(*others, lane=lane)).item()
-
-
-ALONGSIDE_LEFT, BEHIND_RIGHT = (2.0, -4.0, 0.0), (-6.0, 4.0, 0.0)  # each blocks its lane; neither closes on the ego
-
-
-@pytest.mark.parametrize(
-    "others, escape_ttc, expected",
-    [
-        ((FAR_SLOW, ALONGSIDE_LEFT, BEHIND_RIGHT), 25.0, "FASTER"),  # TTC 20 s under 25 s, boxed in: speed up
-        ((FAR_SLOW, ALONGSIDE_LEFT, BEHIND_RIGHT), 15.0, "SLOWER"),  # 20 s is not under 15 s
-        ((FAR_SLOW, ALONGSIDE_LEFT, BEHIND_RIGHT), None, "SLOWER"),  # no escape: the early teacher brakes
-        ((FAR_SLOW, ALONGSIDE_LEFT, BEHIND_RIGHT, (50.0, -4.0, -2.0)), 25.0, "FASTER"),  # the right lane is free
-        # both lanes' slow cars at 22.5 s (the one alongside on the left now a little behind): neither is free
-        ((FAR_SLOW, (-2.0, -4.0, 0.0), BEHIND_RIGHT, (50.0, -4.0, -2.0), (50.0, 4.0, -2.0)), 25.0, "SLOWER"),
-        ((FAR_SLOW, ALONGSIDE_LEFT), 25.0, "LANE_RIGHT"),  # a clear lane: the early change, not the escape
-        (((25.0, 0.0, -10.0), ALONGSIDE_LEFT, BEHIND_RIGHT), 25.0, "SLOWER"),  # TTC 2 s: the shield brakes
-    ],
-)
-def test_escape_speeds_up_past_a_vehicle_alongside_by_hand(others, escape_ttc, expected):
-    teacher = Teacher(LANES, constant="slower", shield=True, change_ttc=25.0, escape_ttc=escape_ttc)
-    assert A[expected] == teacher(observation(*others, lane=1)).item()
-
-
-def test_right_first_differs_from_left_first_only_where_both_sides_are_clear_on_real_states():
-    """On real env states, ``first=right`` changes the early change's side exactly where the planner sees danger
-    and both neighbours are clear (there it is LANE_RIGHT, not LANE_LEFT); everywhere else it is the default."""
-    env = env_of(compose_cfg(*TINY_ENVPOOL), seed=4)
-    states = env.rollout(60, TensorDictModule(early(20.0), ["observation"], ["action"]), break_when_any_done=False)
-    env.close()
-    observations = states["observation"].reshape(-1, 70)
-    left, right = early(20.0)(observations), early(20.0, first="right")(observations)
-    flags = early(20.0).planner.assess(observations)
-    both = flags["danger"] & flags["left"] & flags["right"]
-    assert both.any()
-    assert (left[both] == A["LANE_LEFT"]).all() and (right[both] == A["LANE_RIGHT"]).all()
-    torch.testing.assert_close(right[~both], left[~both])
 
 
 def test_at_the_shields_threshold_it_is_the_plain_teacher_on_real_states():
@@ -112,15 +62,8 @@ def test_bad_change_ttc_is_one_line():
     with pytest.raises(ConfigError, match="give it with a constant only"):
         Teacher(LANES, constant=None, change_ttc=20.0)
     assert_one_line_error(
-        ["variant=kickstart", "variant.agent.teacher.change_ttc=20", "variant.agent.teacher.first=up"],
-        "variant.agent.teacher.first='up' is not allowed; variant.agent.teacher.first must be one of ['left', 'right']",
-    )
-    for keys in ({"first": "right"}, {"escape_ttc": 12.0}):
-        with pytest.raises(ConfigError, match="give change_ttc as well"):
-            Teacher(LANES, constant="slower", **keys)
-    assert_one_line_error(
-        ["variant=kickstart", "variant.agent.teacher.change_ttc=20", "variant.agent.teacher.escape_ttc=-1"],
-        "variant.agent.teacher.escape_ttc=-1 is not",
+        ["variant=kickstart", "variant.agent.teacher.change_ttc=20", "+variant.agent.teacher.first=right"],
+        "variant.agent.teacher.first is not a known key",
     )
 
 
@@ -137,13 +80,6 @@ def test_the_early_teacher_is_a_reference_of_evaluate(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         evaluate([str(tmp_path), "--rule", "--change-ttc", "20"])
     assert info.value.code == 2 and "give --rule --constant as well" in capsys.readouterr().err
-    with pytest.raises(SystemExit) as info:
-        evaluate([str(tmp_path / "right"), *common, "--first", "right"])
-    assert info.value.code == 2 and "give --change-ttc as well" in capsys.readouterr().err
-    assert not (tmp_path / "right").exists()  # refused before anything is written
-    [boxed] = evaluate([str(tmp_path / "boxed"), *common, "--change-ttc", "20", "--escape-ttc", "20"])
-    assert json.loads((tmp_path / "boxed" / "eval.json").read_text())["escape_ttc"] == 20.0
-    assert boxed["variant"] == "slower, lane changes at TTC 20 s, FASTER past a vehicle alongside under 20 s + shield"
 
 
 def test_ttc_with_a_constant_is_refused_in_one_line(tmp_path, capsys):
@@ -175,8 +111,6 @@ BEHIND_LEFT, BESIDE_LEFT = (-7.0, -4.0, 0.0), (2.0, -4.0, 0.0)  # 2 m behind (wi
 def test_the_last_moment_swerve_by_hand(others, last_ttc, expected):
     teacher = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, last_ttc=last_ttc)
     assert A[expected] == teacher(observation(*others, lane=1)).item()
-    right_first = Teacher(LANES, constant="slower", shield=True, change_ttc=20.0, first="right", last_ttc=1.0)
-    assert A["LANE_RIGHT"] == right_first(observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, lane=1)).item()
     plain = Teacher(LANES, constant="slower", shield=True, last_ttc=1.0)  # without the early lane changes too
     assert A["LANE_LEFT"] == plain(observation(IMMINENT, BEHIND_LEFT, BEHIND_RIGHT, lane=1)).item()
 

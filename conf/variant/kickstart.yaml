@@ -25,6 +25,4 @@ agent:
     front_gap: 5.0           # m
     rear_gap: 3.0            # m
     change_ttc: null         # s: with a constant, change to a clear lane where the rule at this TTC would; null: never
-    first: left              # with change_ttc: the adjacent lane the early change tries first (left or right)
-    escape_ttc: null         # s: with change_ttc, FASTER past a vehicle alongside under this TTC ahead; null: never
     last_ttc: null           # s: swerve to a lane free ahead, gaps ignored, under this TTC ahead; null: never

@@ -60,8 +60,6 @@ class EvalSetup:
     ttc: float = 8.0
     constant: str | None = None
     change_ttc: float | None = None
-    first: str = "left"
-    escape_ttc: float | None = None
     last_ttc: float | None = None
     shield: bool = False
     env: str = "highway"
@@ -254,7 +252,7 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     env_cfg = cfg["env"]
     lanes = int(env_cfg["config"].get("lanes_count", 1))
     out_dir.mkdir(parents=True, exist_ok=True)
-    early = {"change_ttc": args.change_ttc, "first": args.first, "escape_ttc": args.escape_ttc}
+    early = {"change_ttc": args.change_ttc}
     own_shield = args.last_ttc is not None  # the swerve acts on the shield's action: the teacher holds the shield
     if args.constant is None:
         policy, name = rule_actor(lanes, ttc=args.ttc), "rule"
@@ -282,8 +280,6 @@ def teacher_name(args: EvalSetup) -> str:
     name = str(args.constant)
     if args.change_ttc is not None:
         name += f", lane changes at TTC {args.change_ttc:g} s"
-        name += "" if args.first == "left" else f", {args.first} first"
-        name += "" if args.escape_ttc is None else f", FASTER past a vehicle alongside under {args.escape_ttc:g} s"
     return name + ("" if args.last_ttc is None else f", a swerve under {args.last_ttc:g} s")
 
 

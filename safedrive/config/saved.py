@@ -6,10 +6,11 @@ before ``ppo.lr_schedule`` trained at a constant rate, and runs written before `
 ``ppo.lr_frames``, a kickstart agent's ``aggregate``, ``kl_hold_frames``, ``kl_floor``, ``corrections``,
 ``swerve_weight`` and ``refit``, ``env.charge_lane_changes`` and ``seed_blocks`` trained without them; and runs
 written before the kickstart agent's retired keys (``balance``, ``corrections``, ``corrections_coeff``,
-``swerve_weight``, ``kl_floor_scope``) name them. :func:`upgrade` maps those ``_target_`` paths to today's, fills
-in the missing keys as those runs had them and drops a retired key where it holds the value that changed
-nothing, so that old runs still evaluate, resume and report; every reader of a saved config goes through it. A
-run that set a retired key otherwise keeps it, and the agent refuses it by name.
+``swerve_weight``, ``kl_floor_scope``, and the teacher's ``first`` and ``escape_ttc``) name them.
+:func:`upgrade` maps those ``_target_`` paths to today's, fills in the missing keys as those runs had them and
+drops a retired key where it holds the value that changed nothing, so that old runs still evaluate, resume and
+report; every reader of a saved config goes through it. A run that set a retired key otherwise keeps it, and the
+agent refuses it by name.
 
 >>> upgrade({"variant": {"agent": {"_target_": "safedrive.lagrangian.LagrangianAgent", "cost_limit": 0.1}}})
 {'variant': {'agent': {'_target_': 'safedrive.agents.lagrangian.LagrangianAgent', 'cost_limit': 0.1}}}
@@ -24,6 +25,9 @@ run that set a retired key otherwise keeps it, and the agent refuses it by name.
 [('_target_', ...), ('aggregate', None), ('kl_floor', 0.0), ('kl_hold_frames', 0), ('refit', None)]
 >>> sorted(upgrade({"variant": {"agent": {**kickstart, "balance": False, "swerve_weight": 3.0}}})["variant"]["agent"])
 ['_target_', 'aggregate', 'kl_floor', 'kl_hold_frames', 'refit', 'swerve_weight']
+>>> teacher = {"constant": "slower", "first": "left", "escape_ttc": None, "last_ttc": 1.5}
+>>> upgrade({"variant": {"agent": {**kickstart, "teacher": teacher}}})["variant"]["agent"]["teacher"]
+{'constant': 'slower', 'last_ttc': 1.5}
 >>> upgrade({"env": {"id": "highway-v0"}})["env"]
 {'charge_lane_changes': False, 'id': 'highway-v0'}
 >>> upgrade({"seed": 1})
@@ -66,6 +70,7 @@ RETIRED_KICKSTART = {
     "corrections_coeff": 1.0,
     "swerve_weight": 1.0,
 }
+RETIRED_TEACHER = {"first": "left", "escape_ttc": None}  # a teacher's retired keys, at their no-op values
 OLD_ENV = {"charge_lane_changes": False}
 OLD_PPO_FRAMES = {"lr_frames": None}  # the schedule over the run's own frames
 OLD_TOP = {"seed_blocks": False}  # the training envs seeded with seed + frames
@@ -96,14 +101,20 @@ def upgrade(config: Any) -> Any:
 
 def _old_agent(config: Any) -> Any:
     """A kickstart agent node saved before ``aggregate``, ``kl_hold_frames`` or ``kl_floor`` existed, completed
-    as it trained (:data:`OLD_KICKSTART`)."""
+    as it trained (:data:`OLD_KICKSTART`); its retired keys, and its teacher's, dropped where they held their no-op
+    values (:data:`RETIRED_KICKSTART`, :data:`RETIRED_TEACHER`)."""
     variant = config.get("variant") if isinstance(config, Mapping) else None
     agent = variant.get("agent") if isinstance(variant, Mapping) else None
-    if isinstance(agent, Mapping) and str(agent.get("_target_", "")).startswith(KICKSTART_AGENTS):
-        kept = {key: value for key, value in agent.items() if RETIRED_KICKSTART.get(key, value) != value}
-        kept |= {key: value for key, value in agent.items() if key not in RETIRED_KICKSTART}
-        return {**config, "variant": {**variant, "agent": {**OLD_KICKSTART, **kept}}}
-    return config
+    if not (isinstance(agent, Mapping) and str(agent.get("_target_", "")).startswith(KICKSTART_AGENTS)):
+        return config
+    kept = _without_retired(agent, RETIRED_KICKSTART)
+    if isinstance(kept.get("teacher"), Mapping):
+        kept["teacher"] = _without_retired(kept["teacher"], RETIRED_TEACHER)
+    return {**config, "variant": {**variant, "agent": {**OLD_KICKSTART, **kept}}}
+
+
+def _without_retired(node: Mapping[str, Any], retired: Mapping[str, Any]) -> dict[str, Any]:
+    return {key: value for key, value in node.items() if key not in retired or retired[key] != value}
 
 
 def _targets(node: Any) -> Any:

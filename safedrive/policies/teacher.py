@@ -13,12 +13,10 @@ from torch import nn
 
 from safedrive.common.errors import ConfigError
 from safedrive.envs.highway import META_ACTIONS
-from safedrive.policies.rule import FASTER, LANE_LEFT, LANE_RIGHT, RulePolicy, TTCShield
+from safedrive.policies.rule import LANE_LEFT, LANE_RIGHT, RulePolicy, TTCShield
 from transforms.args import BOOLEAN, NON_NEGATIVE, OneOf, Optional, check
 
-__all__ = ["SIDES", "Teacher"]
-
-SIDES = ("left", "right")  # the orders of an early lane change: the adjacent lane tried first
+__all__ = ["Teacher"]
 
 
 class Teacher(nn.Module):
@@ -37,18 +35,11 @@ class Teacher(nn.Module):
         change_ttc: with a ``constant``, change to a clear adjacent lane where the rule at this time-to-collision
             threshold (s) would, before the shield must (its ``ttc``), and keep the constant elsewhere; ``None``:
             the constant throughout.
-        first: with ``change_ttc``, the adjacent lane that the early change tries first, ``left`` (the rule's
-            order, as for overtaking) or ``right`` (keep right: highway-env pays ``right_lane_reward`` there). The
-            shield's own changes keep the rule's order.
-        escape_ttc: with ``change_ttc``, where the time to collision ahead is under this (s) and the ego keeps its
-            lane, but a neighbouring lane that is free ahead (its time to collision at least ``change_ttc``) is
-            blocked only by a vehicle within the gaps, speed up (``FASTER``) to get clear of that vehicle; the
-            shield still overrules ``FASTER`` under its own ``ttc``. ``None``: never.
         last_ttc: a last-moment swerve: where the time to collision ahead is under this (s) and the action (the
             shield's, behind the shield) keeps the lane, change to an adjacent lane that is free ahead (its time
             to collision at least ``ttc``) with no vehicle beside the ego (bumpers overlapping), ignoring the
-            gaps (``first`` first). ``None``: never. A crash then is near-certain in the lane: ``SLOWER`` cannot
-            go under the lowest target speed.
+            gaps (the left lane first, as the rule orders them). ``None``: never. A crash then is near-certain in
+            the lane: ``SLOWER`` cannot go under the lowest target speed.
 
     Examples:
         >>> obs = torch.zeros(10, 7)
@@ -65,9 +56,6 @@ class Teacher(nn.Module):
         >>> early = Teacher(lanes_count=3, constant="slower", shield=True, change_ttc=25.0)
         >>> early(obs.flatten()).item()  # 20 s is under 25 s: LANE_LEFT, ahead of the shield
         0
-        >>> right = Teacher(lanes_count=3, constant="slower", shield=True, change_ttc=25.0, first="right")
-        >>> right(obs.flatten()).item()  # both neighbours are clear: the right one first
-        2
     """
 
     def __init__(
@@ -79,8 +67,6 @@ class Teacher(nn.Module):
         front_gap: float = 5.0,
         rear_gap: float = 3.0,
         change_ttc: float | None = None,
-        first: str = "left",
-        escape_ttc: float | None = None,
         last_ttc: float | None = None,
     ) -> None:
         super().__init__()
@@ -89,13 +75,9 @@ class Teacher(nn.Module):
         check("change_ttc", change_ttc, Optional(NON_NEGATIVE))
         if change_ttc is not None and constant is None:
             raise ConfigError("change_ttc: the rule changes lanes at its own ttc; give it with a constant only")
-        check("first", first, OneOf(SIDES))
-        check("escape_ttc", escape_ttc, Optional(NON_NEGATIVE))
-        if change_ttc is None and (first != "left" or escape_ttc is not None):
-            raise ConfigError("first and escape_ttc: they act with the early lane changes; give change_ttc as well")
-        self.constant, self.shield, self.change_ttc, self.first = constant, shield, change_ttc, first
+        self.constant, self.shield, self.change_ttc = constant, shield, change_ttc
         check("last_ttc", last_ttc, Optional(NON_NEGATIVE))
-        self.escape_ttc, self.last_ttc = escape_ttc, last_ttc
+        self.last_ttc = last_ttc
         self.beside = RulePolicy(lanes_count, ttc, front_gap=0.0, rear_gap=0.0)  # the gaps of a swerve
         self.rule = (TTCShield if shield else RulePolicy)(lanes_count, ttc, front_gap, rear_gap)
         self.planner = None if change_ttc is None else RulePolicy(lanes_count, change_ttc, front_gap, rear_gap)
@@ -124,42 +106,25 @@ class Teacher(nn.Module):
 
     def swerve(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """``action``, or where the time to collision ahead is under ``last_ttc`` and ``action`` keeps the lane,
-        a change to an adjacent lane free ahead at ``ttc`` with no vehicle beside the ego (``first`` first)."""
+        a change to an adjacent lane free ahead at ``ttc`` with no vehicle beside the ego (the left one first)."""
         vehicles, _, centre = self.beside.locate(observation.reshape(-1, observation.shape[-1]))
         last = self.beside.time_to_collision(vehicles, centre) < self.last_ttc
         sides = [(self.beside.lane_clear(vehicles, centre, -1), LANE_LEFT)]
         sides.append((self.beside.lane_clear(vehicles, centre, +1), LANE_RIGHT))
-        (one_clear, one), (other_clear, other) = sides[::-1] if self.first == "right" else sides
+        (one_clear, one), (other_clear, other) = sides
         kept = action.reshape(-1).to(last.device)
         keeps = (kept != LANE_LEFT) & (kept != LANE_RIGHT)
         change = torch.where(one_clear, one, torch.where(other_clear, other, kept))
         return torch.where(last & keeps, change, kept).reshape(action.shape)
 
     def change_early(self, observation: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """``action`` where the planner (the rule at ``change_ttc``) sees no danger, else a clear adjacent lane
-        (``first`` first), else ``action``; and with ``escape_ttc``, ``FASTER`` where ``action`` stays but the ego
-        is :meth:`boxed_in`."""
+        """``action`` where the planner (the rule at ``change_ttc``) sees no danger, else a clear adjacent lane (the
+        left one first), else ``action``."""
         flags = self.planner.assess(observation.reshape(-1, observation.shape[-1]))
-        sides = [(flags["left"], LANE_LEFT), (flags["right"], LANE_RIGHT)]
-        (one_clear, one), (other_clear, other) = sides[::-1] if self.first == "right" else sides
-        kept = action.reshape(-1).to(one_clear.device)
-        change = torch.where(one_clear, one, torch.where(other_clear, other, kept))
-        planned = torch.where(flags["danger"], change, kept)
-        if self.escape_ttc is not None:
-            planned = torch.where(self.boxed_in(observation) & (planned == kept), FASTER, planned)
-        return planned.reshape(action.shape)
-
-    def boxed_in(self, observation: torch.Tensor) -> torch.Tensor:
-        """``[N]`` where the time to collision ahead is under ``escape_ttc`` and a neighbouring lane, free ahead at
-        ``change_ttc``, is blocked only by a vehicle within the gaps."""
-        planner = self.planner
-        vehicles, _, centre = planner.locate(observation.reshape(-1, observation.shape[-1]))
-        passable = torch.zeros(centre.shape, dtype=torch.bool, device=centre.device)
-        for offset in (-1, 1):
-            exists, alongside, ttc = planner.lane_view(vehicles, centre, offset)
-            passable |= exists & alongside & (ttc >= planner.ttc)
-        return passable & (planner.time_to_collision(vehicles, centre) < self.escape_ttc)
+        kept = action.reshape(-1).to(flags["left"].device)
+        change = torch.where(flags["left"], LANE_LEFT, torch.where(flags["right"], LANE_RIGHT, kept))
+        return torch.where(flags["danger"], change, kept).reshape(action.shape)
 
     def extra_repr(self) -> str:
-        keys = ("constant", "shield", "change_ttc", "first", "escape_ttc", "last_ttc")
+        keys = ("constant", "shield", "change_ttc", "last_ttc")
         return ", ".join(f"{key}={getattr(self, key)}" for key in keys)
