@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 from conftest import run_scalars
@@ -40,23 +41,16 @@ pytestmark = [
 ]
 
 
+def sweep_command(sweep: Path, *overrides: str) -> list[str]:
+    """A Slurm sweep of 1-CPU jobs on the cluster's idle partition, logging to CSV, into ``sweep``."""
+    launcher = [f"hydra.launcher.partition={PARTITION}", "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=2"]
+    train = [sys.executable, "-m", "safedrive.train", "-m", "hydra/launcher=slurm", *launcher, "logger=csv"]
+    return [*train, *overrides, f"hydra.sweep.dir={sweep}"]
+
+
 def test_a_two_job_sweep_runs_on_the_cluster_with_its_cpu_budget_and_no_accounting_noise(tmp_path):
     sweep = tmp_path / "sweep"
-    command = [
-        sys.executable,
-        "-m",
-        "safedrive.train",
-        "-m",
-        "hydra/launcher=slurm",
-        f"hydra.launcher.partition={PARTITION}",
-        "hydra.launcher.cpus_per_task=1",
-        "hydra.launcher.mem_gb=2",
-        "hydra.launcher.timeout_min=10",
-        "seed=1,2",
-        "ppo.total_frames=2048",
-        "logger=csv",
-        f"hydra.sweep.dir={sweep}",
-    ]
+    command = sweep_command(sweep, "hydra.launcher.timeout_min=10", "seed=1,2", "ppo.total_frames=2048")
     done = subprocess.run(
         command, capture_output=True, text=True, timeout=600, env={**os.environ, "WANDB_SILENT": "true"}
     )
@@ -106,18 +100,7 @@ def test_a_requeued_job_stops_with_one_line_and_resumes_to_every_frame_once(tmp_
     The job stops at a batch boundary with the one line of the stop handling (exit 143), Slurm runs it again, and it
     resumes from its checkpoint: the full frames, each CSV step once."""
     sweep, frames = tmp_path / "sweep", 16384
-    command = [
-        *(
-            sys.executable,
-            "-m",
-            "safedrive.train",
-            "-m",
-            "hydra/launcher=slurm",
-            f"hydra.launcher.partition={PARTITION}",
-        ),
-        *("hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=2", "seed=1", f"ppo.total_frames={frames}"),
-        *("logger=csv", "progress=false", f"hydra.sweep.dir={sweep}"),
-    ]
+    command = sweep_command(sweep, "seed=1", f"ppo.total_frames={frames}", "progress=false")
     env = {**os.environ, "WANDB_SILENT": "true"}
     sweep_process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:

@@ -40,8 +40,6 @@ def test_early_lane_changes_by_hand(others, lane, change_ttc, expected):
     assert A[expected] == early(change_ttc)(observation(*others, lane=lane)).item()
 
 
-
-
 def test_at_the_shields_threshold_it_is_the_plain_teacher_on_real_states():
     """The rule at the shield's own ttc changes lanes exactly where the shield overrules SLOWER with a lane
     change, so ``change_ttc=8`` (the shield's ``ttc``) is the plain teacher, state for state; 20 s is not."""
@@ -91,6 +89,7 @@ def test_ttc_with_a_constant_is_refused_in_one_line(tmp_path, capsys):
     assert not any(tmp_path.iterdir())  # refused before anything is written
 
 
+BEHIND_RIGHT = (-6.0, 4.0, 0.0)  # 1 m behind in the right lane (within the 3 m gap); it does not close on the ego
 IMMINENT = (10.0, 0.0, -10.0)  # bumper gap 5 m, closing at 10 m/s: a time to collision of 0.5 s
 BEHIND_LEFT, BESIDE_LEFT = (-7.0, -4.0, 0.0), (2.0, -4.0, 0.0)  # 2 m behind (within the 3 m gap), and beside
 
