@@ -39,6 +39,7 @@ from safedrive.analysis.runs import Run, load_runs
 from safedrive.analysis.shared import shared_section
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.common.errors import ConfigError, OneLineParser
+from safedrive.common.metric_names import ROAD_METRICS
 from safedrive.config.cli import composed
 from safedrive.config.resume import not_results
 from safedrive.config.saved import flat, load_saved
@@ -51,6 +52,23 @@ COLUMNS = {
     "mean_speed": "mean speed (m/s)",
     "episode_length": "episode length",
 }
+# On a road whose episode ends at the destination (the evaluations hold ROAD_METRICS): the arrivals beside them.
+ARRIVAL_COLUMNS = {
+    "env_return": "env return",
+    "collision_rate": "collision rate",
+    "arrival_rate": "arrival rate",
+    "time_to_arrive": "time to arrive (s)",
+    "collisions_per_100_episodes": "collisions / 100 crossings",
+    "mean_speed": "mean speed (m/s)",
+    "episode_length": "episode length",
+}
+
+
+def columns_of(groups: Mapping[str, list[Run]], eval_file: str) -> dict[str, str]:
+    """:data:`ARRIVAL_COLUMNS` where every run's evaluation has the arrival metrics, else :data:`COLUMNS`."""
+    runs = [run for group in groups.values() for run in group]
+    arriving = all(set(ROAD_METRICS) <= set(run.evaluations[eval_file]["metrics"]) for run in runs)
+    return ARRIVAL_COLUMNS if arriving else COLUMNS
 
 
 def labels(runs: Sequence[Run]) -> dict[Path, str]:
@@ -106,10 +124,12 @@ def metric_of(run: Run, eval_file: str, metric: str) -> float:
     return run.evaluations[eval_file]["metrics"][metric]["mean"]
 
 
-def tests_against(groups: Mapping[str, list[Run]], eval_file: str, baseline: str) -> list[dict[str, Any]]:
+def tests_against(
+    groups: Mapping[str, list[Run]], eval_file: str, baseline: str, columns: Mapping[str, str] = COLUMNS
+) -> list[dict[str, Any]]:
     """Welch's t-test of each config against ``baseline``, per metric, Holm-corrected over the configs."""
     rows = []
-    for metric in COLUMNS:
+    for metric in columns:
         values = per_seed(groups, eval_file, metric)
         others = [name for name in groups if name != baseline]
         raw = [welch_p(values[name], values[baseline]) for name in others]
@@ -133,11 +153,16 @@ def training_minutes(run: Run) -> float:
     return last / fps[last] / 60
 
 
-def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[Mapping[str, Any]]) -> list[str]:
-    head = ["config", "seeds", *COLUMNS.values(), "frames", "training (min)"]
+def table(
+    groups: Mapping[str, list[Run]],
+    eval_file: str,
+    references: Sequence[Mapping[str, Any]],
+    columns: Mapping[str, str] = COLUMNS,
+) -> list[str]:
+    head = ["config", "seeds", *columns.values(), "frames", "training (min)"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for name, group in groups.items():
-        cells = [_cell(per_seed({name: group}, eval_file, metric)[name]) for metric in COLUMNS]
+        cells = [_cell(per_seed({name: group}, eval_file, metric)[name]) for metric in columns]
         frames = {run.evaluations[eval_file].get("frames") for run in group}
         minutes = [training_minutes(r) for r in group]
         cells += [
@@ -147,7 +172,7 @@ def table(groups: Mapping[str, list[Run]], eval_file: str, references: Sequence[
         lines.append(f"| {name} | {len(group)} | " + " | ".join(cells) + " |")
     for reference in references:
         m = reference["metrics"]
-        cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in COLUMNS]
+        cells = [f"{m[k]['mean']:.3g} [{m[k]['low']:.3g}, {m[k]['high']:.3g}]" for k in columns]
         name = f"{reference['variant']} (reference, {reference['episodes']} episodes)"
         lines.append(f"| {name} | - | " + " | ".join(cells) + " | - | - |")
     return lines
@@ -167,7 +192,9 @@ def unlogged_lines(groups: Mapping[str, list[Run]]) -> list[str]:
     ]
 
 
-def test_lines(groups: Mapping[str, list[Run]], eval_file: str, baseline: str | None) -> list[str]:
+def test_lines(
+    groups: Mapping[str, list[Run]], eval_file: str, baseline: str | None, columns: Mapping[str, str] = COLUMNS
+) -> list[str]:
     baseline = baseline or next((name for name in groups if name.split()[0] == "baseline"), None)
     if baseline is None or len(groups) < 2:
         return []
@@ -175,9 +202,9 @@ def test_lines(groups: Mapping[str, list[Run]], eval_file: str, baseline: str | 
         raise ConfigError(f"--baseline {baseline!r} is not one of the configs: {', '.join(groups)}")
     lines = [f"Against `{baseline}` (ratio of means; Welch's t-test, Holm over the configs):", ""]
     lines += ["| metric | config | ratio to baseline | p | p (Holm) |", "|---|---|---|---|---|"]
-    for row in tests_against(groups, eval_file, baseline):
+    for row in tests_against(groups, eval_file, baseline, columns):
         numbers = f"{row['ratio']:.3g} | {row['p']:.3g} | {row['p_holm']:.3g}"
-        lines.append(f"| {COLUMNS[row['metric']]} | {row['config']} | {numbers} |")
+        lines.append(f"| {columns[row['metric']]} | {row['config']} | {numbers} |")
     return [*lines, ""]
 
 
@@ -194,6 +221,7 @@ def build(
     runs = [run for path in paths for run in load_runs(path, [eval_file], logs=False)]
     groups = group_runs(runs, eval_file, named)
     references = read_references(reference_paths)
+    columns = columns_of(groups, eval_file)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = {name: [[metric_of(r, eval_file, m) for m in AXES] for r in group] for name, group in groups.items()}
     variants_of = {name: group[0].variant for name, group in groups.items()}
@@ -207,10 +235,10 @@ def build(
         "",
         "![frontier](frontier.png)",
         "",
-        *table(groups, eval_file, references),
+        *table(groups, eval_file, references, columns),
         "",
         *unlogged_lines(groups),
-        *test_lines(groups, eval_file, baseline),
+        *test_lines(groups, eval_file, baseline, columns),
         "Crash attribution (from each crash's last observation) and action shares:",
         "",
         *behaviour(groups, eval_file),

@@ -13,7 +13,7 @@ from conftest import assert_one_line_error, compose_cfg, env_of
 from tensordict import TensorDict
 
 import safedrive.training.trainer
-from safedrive import evaluate
+from safedrive import evaluate, frontier
 from safedrive.analysis.evaluation import arrival, final_objectives
 from safedrive.config.checkpoint import load_checkpoint
 from safedrive.config.schema import check_config
@@ -146,6 +146,9 @@ def test_a_tiny_intersection_run_trains_and_reports_its_arrivals(tmp_path):
     crashes = result["crashes"]
     assert result["metrics"]["collisions_per_100_episodes"]["mean"] == pytest.approx(100 * crashes / 4)
     assert crashes == 0 or result["crash_attribution"]["unknown"] == 1.0  # attribution's geometry is the highway's
+    text = frontier.build([run], tmp_path / "frontier", "eval_final.json")  # the frontier reads the road's metrics
+    head = next(line for line in text.splitlines() if line.startswith("| config | seeds |"))
+    assert "arrival rate" in head and "collisions / 100 crossings" in head and "collisions / 100 km" not in head
 
 
 @pytest.mark.parametrize(
