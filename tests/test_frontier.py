@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from conftest import TINY_ENVPOOL, compose_cfg
 from omegaconf import OmegaConf
+from PIL import Image
 
 from safedrive.analysis.runs import Run, load_runs
 from safedrive.common.errors import ConfigError
@@ -31,6 +32,12 @@ def test_the_rule_reference_is_evaluated_like_a_run(rule_eval):
     assert saved["crashes"] == sum(1 for c in saved["per_episode"]["collisions"] if c > 0)
 
 
+def drawn(path, size: tuple[int, int]) -> bool:
+    """A figure of ``size`` pixels, saved with its palette, with more than a few colours on it (points and lines)."""
+    with Image.open(path) as image:
+        return image.size == size and image.mode == "P" and len(image.getcolors(256) or []) > 8
+
+
 @pytest.mark.slow
 def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     sweep, _ = evaluated_sweep
@@ -40,13 +47,13 @@ def test_frontier_of_a_sweep(evaluated_sweep, rule_eval, tmp_path):
     assert configs[:4] == ["config", "baseline", "soft", "hard"] and "rule (reference, 8 episodes)" in configs
     tests = [row for row in rows if row.startswith("| env return | ") or row.startswith("| collisions / 100 km | ")]
     assert len(tests) == 2 * 2  # soft and hard against the baseline, two of the five metrics
-    assert (tmp_path / "frontier.png").stat().st_size > 10_000 and (tmp_path / "frontier.md").read_text() == text
+    assert drawn(tmp_path / "frontier.png", (700, 450)) and (tmp_path / "frontier.md").read_text() == text
     rule = json.loads(rule_eval[0].read_text())["metrics"]
     line = f"- reference rule (8 episodes, eval seed 12345): env return {rule['env_return']['mean']:.1f}, "
     assert text.count(line) == 2 and "![learning curves](learning.png)" in text  # a line per reference
     # the rule's 8 episodes are the runs' own: each run's crashing episodes are paired with its, per reference
     assert text.count("Crashing episodes against rule (reference) on the same 8 episodes") == 2
-    assert (tmp_path / "learning.png").stat().st_size > 10_000
+    assert drawn(tmp_path / "learning.png", (1100, 400))
     named = build([sweep], tmp_path / "named", "eval.json", named={sweep: "all six"})
     assert "| all six | 6 | " in named  # the runs under the directory, as one config
     linked = tmp_path / "linked"  # a directory of links to runs elsewhere names them too
