@@ -112,8 +112,8 @@ def test_a_requeued_job_stops_with_one_line_and_resumes_to_every_frame_once(tmp_
         assert len(jobs) == 1, jobs
         job_id = jobs[0]
         subprocess.run(["scontrol", "requeue", job_id], check=True, timeout=30)
-        while job_field(job_id, "Restarts") != "1" and time.monotonic() < deadline:
-            time.sleep(0.5)
+        while job_field(job_id, "JobState") != "PENDING" and time.monotonic() < deadline:
+            time.sleep(0.5)  # requeued: pending until its BeginTime, about 2 min on
         subprocess.run(["scontrol", "update", f"jobid={job_id}", "StartTime=now"], timeout=30)  # no requeue delay
         assert sweep_process.wait(timeout=600) == 0
     finally:
