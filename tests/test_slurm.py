@@ -127,3 +127,30 @@ def test_a_requeued_job_stops_with_one_line_and_resumes_to_every_frame_once(tmp_
     logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.err"))
     assert len(stops) + logs.count("stopped by SIGTERM at ") >= 1, logs[-2000:]
     assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
+
+
+def test_a_cancelled_sweep_leaves_each_jobs_last_checkpoint_loadable(tmp_path):
+    """``scancel`` of every job of a running 2-job sweep, once each has a checkpoint: each job's checkpoint loads, an
+    incomplete one, and a relaunch of the same sweep resumes both to their full frames."""
+    sweep, frames = tmp_path / "sweep", 32768
+    command = sweep_command(sweep, "seed=1,2", f"ppo.total_frames={frames}", "progress=false")
+    env = {**os.environ, "WANDB_SILENT": "true"}
+    runs = [sweep / "0_baseline_seed1", sweep / "1_baseline_seed2"]
+    first = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not all((run / "checkpoint.pt").is_file() for run in runs) and time.monotonic() < deadline:
+            time.sleep(0.5)
+        jobs = [path.name for path in (sweep / ".submitit").iterdir() if path.is_dir()]
+        subprocess.run(["scancel", *{job.split("_")[0] for job in jobs}], check=True, timeout=30)
+        first.wait(timeout=300)
+    finally:
+        first.kill()
+    for run in runs:
+        state = load_checkpoint(run / "checkpoint.pt")
+        assert not state["complete"] and 0 < state["frames"] < frames
+    assert subprocess.run(command, env=env, capture_output=True, timeout=600).returncode == 0
+    for run in runs:
+        state = load_checkpoint(run / "checkpoint.pt")
+        assert state["complete"] and state["frames"] == frames
+        assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))
