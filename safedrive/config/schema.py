@@ -25,8 +25,9 @@ from safedrive.common.errors import ConfigError
 from safedrive.common.metric_names import EVAL_METRICS
 from safedrive.common.rules import check_table, require
 from safedrive.config import variants
+from safedrive.config.roads import check_final_backend, check_road
 from safedrive.envs.backend import Backend, registry
-from safedrive.envs.highway import DEVIATION_MODES, STRAIGHT_ROADS
+from safedrive.envs.highway import DEVIATION_MODES
 from safedrive.envs.ranges import check_highway_config
 from transforms.args import AT_LEAST_ONE, NON_NEGATIVE, POSITIVE, POSITIVE_INT, UNIT_OPEN_LOW, Number, OneOf, Optional
 
@@ -274,46 +275,6 @@ class Config:
             self.ppo.frames_per_batch,
             f"a multiple of backend.{key}={envs}",
         )
-
-
-def check_road(env_id: str, variant: dict[str, Any]) -> None:
-    """A variant (its node unresolved: a reference policy's ``lanes_count`` names the road's) whose transforms or agent
-    use a reference policy (the rule, the TTC shield, a teacher: their geometry is a straight road of parallel lanes)
-    needs one of :data:`~safedrive.envs.highway.STRAIGHT_ROADS`."""
-    targets = sorted({target for target in _targets(variant) if target.startswith("safedrive.policies.")})
-    require(
-        not targets or env_id in STRAIGHT_ROADS,
-        "env.id",
-        env_id,
-        f"one of {', '.join(STRAIGHT_ROADS)} for variant={variant.get('name')}: its {', '.join(targets)} assumes a "
-        "straight road of parallel lanes",
-    )
-
-
-def _targets(node: Any) -> list[str]:
-    if isinstance(node, dict | DictConfig):
-        found = [str(node["_target_"])] if "_target_" in node else []
-        return found + [target for value in node.values() for target in _targets(value)]
-    if isinstance(node, list | tuple):
-        return [target for value in node for target in _targets(value)]
-    return []
-
-
-def check_final_backend(name: str, env_id: str, config: Any) -> None:
-    """The final evaluation's backend must have the road: checked before training, not after it."""
-    try:
-        registry()[name].evaluation(1).check_env(env_id, config)
-    except ConfigError:
-        others = [other for other in registry() if other != name and _has_road(other, env_id, config)]
-        require(False, "final_eval.backend", name, f"a backend that has env.id={env_id}: {', '.join(others)}")
-
-
-def _has_road(name: str, env_id: str, config: Any) -> bool:
-    try:
-        registry()[name].evaluation(1).check_env(env_id, config)
-    except ConfigError:
-        return False
-    return True
 
 
 def check_device(device: str) -> None:
