@@ -70,6 +70,19 @@ def env_of(cfg: DictConfig, **kwargs):
     return make_env(plain(cfg.env), check_config(cfg).backend, build_transforms(plain(cfg.variant)), **kwargs)
 
 
+# The variants whose policy holds on one road only: its env group, and the backends that have that road.
+VARIANT_ROADS = {"gap_shield": ("env=intersection", ("gym",))}
+
+
+def variant_road(variant: str, backend: str) -> list[str] | None:
+    """The overrides that put ``variant`` on a road it supports (none: the default road), or ``None`` where
+    ``backend`` lacks that road."""
+    if variant not in VARIANT_ROADS:
+        return []
+    group, backends = VARIANT_ROADS[variant]
+    return [group] if backend in backends else None
+
+
 # A real run on the default (envpool) backend in a few seconds: 4 envs, 20-step episodes, two 64-frame batches.
 TINY_ENVPOOL = [
     "backend.num_envs=4",

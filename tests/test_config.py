@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import compose_cfg
+from conftest import VARIANT_ROADS, compose_cfg, variant_road
 from omegaconf import OmegaConf
 
 import safedrive.training.trainer
@@ -59,7 +59,12 @@ def test_each_rule_rejects_its_bad_value(overrides, key, allowed):
 @pytest.mark.parametrize("backend", list(backend_registry()))
 @pytest.mark.parametrize("variant", list(registry()))
 def test_the_shipped_configs_are_valid(variant, backend):
-    check_config(compose_cfg(f"variant={variant}", f"backend={backend}"))
+    road = variant_road(variant, backend)
+    if road is None:  # a road this backend lacks: refused in one line
+        with pytest.raises(ConfigError, match=f"is not available with backend={backend}"):
+            check_config(compose_cfg(f"variant={variant}", f"backend={backend}", VARIANT_ROADS[variant][0]))
+        return
+    check_config(compose_cfg(f"variant={variant}", f"backend={backend}", *road))
 
 
 @pytest.mark.parametrize(
@@ -99,7 +104,7 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
     [
         (
             ["variant=sfot"],
-            "error: variant='sfot' is not a known variant; allowed: baseline, hard, kickstart, kickstart_hard, "
+            "error: variant='sfot' is not a known variant; allowed: baseline, gap_shield, hard, kickstart, kickstart_hard, "
             "kickstart_lagrangian, kickstart_soft, lagrangian, lagrangian_shield, shield, shield_distill, soft",
         ),
         (["variant=hard", f"{ST}.collision_penalty=-1"], f"error: {ST}.collision_penalty=-1"),

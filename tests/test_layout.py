@@ -21,7 +21,7 @@ from safedrive.config.variants import check_variant
 from safedrive.envs import backends
 from safedrive.envs.backend import Backend, backend_class, registry, resource_keys
 from safedrive.envs.highway import ACTION_NAMES, META_ACTIONS
-from tests.conftest import compose_cfg
+from tests.conftest import compose_cfg, variant_road
 from transforms import RewardBlend, SafetyTerminate
 from transforms.args import ArgumentError, Number
 
@@ -119,7 +119,11 @@ def test_each_variant_builds_and_steps_with_every_backend(variant, backend):
     from safedrive.config.variants import build_agent, build_transforms
     from safedrive.envs.factory import make_env
 
-    extra = ["env.id=highway-fast-v0", "backend.num_workers=1"] if backend == "gym" else ["backend.num_envs=2"]
+    road = variant_road(variant, backend)
+    if road is None:
+        pytest.skip(f"variant={variant} drives a road that backend={backend} lacks (tests/test_config.py refuses it)")
+    highway = [] if road else ["env.id=highway-fast-v0"]
+    extra = [*road, *highway, "backend.num_workers=1"] if backend == "gym" else ["backend.num_envs=2"]
     cfg = compose_cfg(f"variant={variant}", f"backend={backend}", "env.config.duration=5", *extra)
     run = check_config(cfg)
     assert run.backend.name == backend

@@ -154,7 +154,8 @@ def test_a_tiny_intersection_run_trains_and_reports_its_arrivals(tmp_path):
 @pytest.mark.parametrize(
     "flags, message",
     [
-        (["--env", "intersection"], "--env=intersection (intersection-v0): the rule, the shield and the early lane"),
+        (["--env", "intersection", "--ttc", "5"], "--env=intersection (intersection-v0): --ttc, --change-ttc and"),
+        (["--env", "intersection"], "env.id='intersection-v0' is not available with backend=envpool"),
         (["--env", "merge", "--constant", "slower", "--shield"], "--env=merge (merge-v0): the rule, the shield and"),
         (["--env", "intersection", "--constant", "left", "--backend", "gym"], "--constant=left is not an action of"),
         (["--env", "roundabout", "--constant", "idle"], "env.id='roundabout-v0' is not available with backend=envpool"),

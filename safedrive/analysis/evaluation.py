@@ -33,6 +33,7 @@ from safedrive.config.variants import build_transforms
 from safedrive.envs.backend import Backend, backend_class
 from safedrive.envs.factory import make_env
 from safedrive.envs.highway import ACTION_NAMES, ARRIVING_ROADS, META_ACTIONS, STRAIGHT_ROADS, action_names
+from safedrive.policies.gap import GapRule
 from safedrive.policies.reference import ConstantPolicy, load_actor, policy_shape
 from safedrive.policies.rule import rule_actor
 from safedrive.policies.teacher import Teacher
@@ -231,31 +232,40 @@ def evaluate_run(run_dir: Path, args: EvalSetup) -> dict[str, Any]:
     return result
 
 
+# The roads with a rule and a shield of their own (the variant whose shield node holds them); the straight roads'
+# are the TTC rule's and variant=shield's.
+ROAD_SHIELDS = {"intersection-v0": "gap_shield"}
+
+
 def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     """A reference policy on the default env config, into ``out_dir/eval.json``: the hand-written rule
-    (:mod:`safedrive.policies.rule`), or with ``--constant`` one meta-action throughout (with ``--change-ttc``, changing
-    lanes where the rule at that threshold would: :class:`~safedrive.policies.teacher.Teacher`); with ``--shield``,
-    behind the shield variant's shield (``conf/variant/shield.yaml``)."""
-    straight_only = args.constant is None or args.shield or args.change_ttc is not None
+    (:mod:`safedrive.policies.rule`; at the crossing the gap rule, :mod:`safedrive.policies.gap`), or with
+    ``--constant`` one meta-action throughout (with ``--change-ttc``, changing lanes where the rule at that threshold
+    would: :class:`~safedrive.policies.teacher.Teacher`); with ``--shield``, behind the road's shield variant's shield
+    (``conf/variant/shield.yaml``, ``gap_shield.yaml``)."""
     road = OmegaConf.to_container(composed(["backend=gym", f"env={args.env}"]).env, resolve=True)
-    if straight_only and road["id"] not in STRAIGHT_ROADS:
-        raise ConfigError(
-            f"--env={args.env} ({road['id']}): the rule, the shield and the early lane changes assume a straight "
-            f"road of parallel lanes ({', '.join(STRAIGHT_ROADS)}); on this road give --constant alone"
-        )
+    check_rule_road(road["id"], args)
     names = action_names(road["config"].get("action"))
     if args.constant is not None and ACTION_NAMES[META_ACTIONS[args.constant]] not in names:
         raise ConfigError(f"--constant={args.constant} is not an action of {road['id']}: {', '.join(names)}")
     backend_class(args.backend).evaluation(1).check_env(road["id"], road["config"])
-    variant = "variant=shield" if straight_only else "variant=baseline"  # the shield's node holds the road's lanes
+    shield_variant = ROAD_SHIELDS.get(road["id"], "shield")
+    ruled = args.constant is None or args.shield or args.change_ttc is not None
+    variant = f"variant={shield_variant}" if ruled else "variant=baseline"  # the shield's node holds the road's keys
     cfg = OmegaConf.to_container(composed(["backend=gym", f"env={args.env}", variant]), resolve=True)
     env_cfg = cfg["env"]
     lanes = int(env_cfg["config"].get("lanes_count", 1))
     out_dir.mkdir(parents=True, exist_ok=True)
     early = {"change_ttc": args.change_ttc}
     own_shield = args.last_ttc is not None  # the swerve acts on the shield's action: the teacher holds the shield
-    if args.constant is None:
-        policy, name = rule_actor(lanes, ttc=args.ttc), "rule"
+    ttc: float | None = None
+    if args.constant is None and road["id"] in ROAD_SHIELDS:
+        keys = {
+            key: value for key, value in cfg["variant"]["transforms"]["shield"]["shield"].items() if key != "_target_"
+        }
+        policy, name = TensorDictModule(GapRule(**keys), in_keys=["observation"], out_keys=["action"]), "gap rule"
+    elif args.constant is None:
+        policy, name, ttc = rule_actor(lanes, ttc=args.ttc), "rule", args.ttc
     elif args.change_ttc is None and not own_shield:
         policy, name = ConstantPolicy(names.index(ACTION_NAMES[META_ACTIONS[args.constant]])), args.constant
     else:
@@ -264,7 +274,6 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
         name = teacher_name(args)
     transforms = deployed_transforms(cfg["variant"], bare=not args.shield or own_shield)
     variant = f"{name} + shield" if args.shield else name
-    ttc = args.ttc if args.constant is None else None
     meta = {"run": str(out_dir), "variant": variant, "ttc": ttc, "train_seed": None, "frames": 0}
     if args.change_ttc is not None:
         meta |= early
@@ -273,6 +282,28 @@ def evaluate_rule(out_dir: Path, args: EvalSetup) -> dict[str, Any]:
     result = meta | measure(env_cfg, policy, args, transforms, f"{variant} ({args.backend})")
     write_result(out_dir, result, result_name(args.backend, args.stochastic))
     return result
+
+
+def check_rule_road(env_id: str, args: EvalSetup) -> None:
+    """The TTC rule, its shield and the early lane changes hold on the straight roads; a road of
+    :data:`ROAD_SHIELDS` has a rule and a shield of its own, and no ``--ttc``, ``--change-ttc`` or ``--last-ttc``."""
+    ruled = args.constant is None or args.shield or args.change_ttc is not None or args.last_ttc is not None
+    if env_id in STRAIGHT_ROADS or not ruled:
+        return
+    lane_keys = args.change_ttc is not None or args.last_ttc is not None or args.ttc != EvalSetup.ttc
+    if env_id in ROAD_SHIELDS and not lane_keys:
+        return
+    if env_id in ROAD_SHIELDS:
+        raise ConfigError(
+            f"--env={args.env} ({env_id}): --ttc, --change-ttc and --last-ttc are the straight roads' rule's "
+            f"({', '.join(STRAIGHT_ROADS)}); this road's rule and shield are conf/variant/{ROAD_SHIELDS[env_id]}.yaml"
+        )
+    own = ", ".join(ROAD_SHIELDS)
+    raise ConfigError(
+        f"--env={args.env} ({env_id}): the rule, the shield and the early lane changes assume a straight "
+        f"road of parallel lanes ({', '.join(STRAIGHT_ROADS)}) or the crossing ({own}); on this road give "
+        "--constant alone"
+    )
 
 
 def teacher_name(args: EvalSetup) -> str:

@@ -10,21 +10,39 @@ from omegaconf import DictConfig
 from safedrive.common.errors import ConfigError
 from safedrive.common.rules import require
 from safedrive.envs.backend import registry
-from safedrive.envs.highway import STRAIGHT_ROADS
+from safedrive.envs.highway import CROSSING_EXITS, STRAIGHT_ROADS
+
+# The roads each reference policy's geometry holds on: the gap rule is the crossing's; every other policy in
+# safedrive.policies (the rule, the TTC shield, the teacher) is a straight road's of parallel lanes.
+POLICY_ROADS = {"safedrive.policies.gap.GapShield": ("intersection-v0",)}
+STRAIGHT = "a straight road of parallel lanes"
+GEOMETRY = {"safedrive.policies.gap.GapShield": "the crossing of intersection-v0"}
 
 
-def check_road(env_id: str, variant: dict[str, Any]) -> None:
-    """A variant (its node unresolved: a reference policy's ``lanes_count`` names the road's) whose transforms or agent
-    use a reference policy (the rule, the TTC shield, a teacher: their geometry is a straight road of parallel lanes)
-    needs one of :data:`~safedrive.envs.highway.STRAIGHT_ROADS`."""
+def check_road(env_id: str, variant: dict[str, Any], env_config: dict[str, Any] | None = None) -> None:
+    """A variant (its node unresolved: a reference policy's keys name the road's) whose transforms or agent use a
+    reference policy needs a road that the policy's geometry holds on (:data:`POLICY_ROADS`; the others need one of
+    :data:`~safedrive.envs.highway.STRAIGHT_ROADS`). The gap shield drives a fixed route: ``env.config.destination``
+    must name an exit."""
     targets = sorted({target for target in _targets(variant) if target.startswith("safedrive.policies.")})
-    require(
-        not targets or env_id in STRAIGHT_ROADS,
-        "env.id",
-        env_id,
-        f"one of {', '.join(STRAIGHT_ROADS)} for variant={variant.get('name')}: its {', '.join(targets)} assumes a "
-        "straight road of parallel lanes",
-    )
+    for target in targets:
+        roads = POLICY_ROADS.get(target, STRAIGHT_ROADS)
+        require(
+            env_id in roads,
+            "env.id",
+            env_id,
+            f"one of {', '.join(roads)} for variant={variant.get('name')}: its {target} assumes "
+            f"{GEOMETRY.get(target, STRAIGHT)}",
+        )
+    if "safedrive.policies.gap.GapShield" in targets:
+        destination = (env_config or {}).get("destination")
+        require(
+            destination in CROSSING_EXITS,
+            "env.config.destination",
+            destination,
+            f"one of {', '.join(CROSSING_EXITS)} for variant={variant.get('name')}: its gap shield follows the ego's "
+            "route to a known exit",
+        )
 
 
 def _targets(node: Any) -> list[str]:

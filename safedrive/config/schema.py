@@ -298,7 +298,8 @@ def check_config(cfg: DictConfig) -> Config:
         cfg = typed(cfg)
     check_keys(cfg)
     if "env" in cfg and "variant" in cfg:
-        check_road(str(cfg.env.id), OmegaConf.to_container(cfg.variant, resolve=False))  # type: ignore[arg-type]
+        variant = OmegaConf.to_container(cfg.variant, resolve=False)
+        check_road(str(cfg.env.id), variant, OmegaConf.to_container(cfg.env.config, resolve=True))  # type: ignore[arg-type]
     return OmegaConf.to_object(cfg)  # type: ignore[return-value]
 
 

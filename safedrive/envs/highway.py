@@ -26,6 +26,8 @@ DEVIATION_MODES = ("road", "lateral")
 STRAIGHT_ROADS = ("highway-v0", "highway-fast-v0")
 # The roads whose episode ends when the ego reaches its destination: an ended episode with no crash has arrived.
 ARRIVING_ROADS = ("intersection-v0",)
+# intersection-v0's exits from the ego's approach (o0): a left turn, straight on, a right turn
+CROSSING_EXITS = ("o1", "o2", "o3")
 
 # The Kinematics features safedrive observes, per vehicle, on every backend.
 FEATURES = ("presence", "x", "y", "vx", "vy", "cos_h", "sin_h")
