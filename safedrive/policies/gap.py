@@ -9,12 +9,13 @@ Per observation:
   right turn of radius 9 m), :func:`route` as points every half metre.
 - Going, the ego moves along its route at ``speed`` m/s from its current speed (a first-order lag of ``lag`` s,
   highway-env's speed controller). Every other vehicle moves on at its observed velocity.
-- Going is unsafe when, within ``horizon`` seconds (every ``step`` s), another vehicle comes within ``clearance``
-  metres (centre to centre) of where the ego is within ``margin`` seconds of that time. A vehicle behind the ego on
-  its approach is ignored: it follows.
+- Going is unsafe when, within ``horizon`` seconds (every ``step`` s), the ego's body, where it is within ``margin``
+  seconds of that time, overlaps another vehicle's grown by ``buffer`` metres on every side (the separating-axis
+  test on the other vehicle's axes, both bodies highway-env's 5 m by 2 m). A vehicle behind the ego on its approach
+  is ignored: it follows.
 - The ego waits while going is unsafe and it can still stop short of the crossing (it needs ``brake`` seconds of
   its speed to stop); past that point it goes on, since the crossing is the worst place to stop. It also waits
-  behind a vehicle ahead on its approach within ``headway`` seconds.
+  behind a vehicle ahead in its lane that it would close on within ``headway`` seconds (a 2 m gap kept).
 
 The observation is highway-env's normalised absolute Kinematics (``absolute: true``, ``features_range`` of
 ``+-position_range`` m and ``+-velocity_range`` m/s, as ``conf/env/intersection.yaml`` sets it), flat.
@@ -27,7 +28,14 @@ import math
 import torch
 from torch import nn
 
-from safedrive.envs.highway import CROSSING_EXITS, FEATURES, LANE_WIDTH, LONGITUDINAL_NAMES, VEHICLE_LENGTH
+from safedrive.envs.highway import (
+    CROSSING_EXITS,
+    FEATURES,
+    LANE_WIDTH,
+    LONGITUDINAL_NAMES,
+    VEHICLE_LENGTH,
+    VEHICLE_WIDTH,
+)
 from transforms.args import NON_NEGATIVE, POSITIVE, check
 
 __all__ = ["GapRule", "GapShield", "route"]
@@ -77,14 +85,14 @@ class GapRule(nn.Module):
 
     Args:
         destination: the ego's exit (``env.config.destination``): ``o1``, ``o2`` or ``o3``.
-        clearance: the centre-to-centre distance under which two vehicles conflict, in metres.
+        buffer: the metres by which another vehicle's body is grown on every side for the overlap test.
         margin: the seconds either side of each time at which the ego's route position counts.
         horizon: the seconds ahead over which going is checked.
         step: the seconds between the checked times.
         speed: the ego's speed when going, in m/s (``intersection-v0``'s fastest target speed).
         lag: the ego's speed controller's time constant, in seconds.
         brake: the seconds of its current speed that the ego needs to stop.
-        headway: the time gap to a vehicle ahead on the approach under which the ego waits, in seconds.
+        headway: the seconds within which closing on a vehicle ahead in the ego's lane makes it wait.
         position_range: the observation's position half-range, in metres (``features_range.x``).
         velocity_range: the observation's velocity half-range, in m/s (``features_range.vx``).
 
@@ -103,8 +111,8 @@ class GapRule(nn.Module):
     def __init__(
         self,
         destination: str = "o1",
-        clearance: float = 3.0,
-        margin: float = 0.25,
+        buffer: float = 0.0,
+        margin: float = 0.0,
         horizon: float = 4.0,
         step: float = 0.25,
         speed: float = 9.0,
@@ -115,17 +123,28 @@ class GapRule(nn.Module):
         velocity_range: float = 20.0,
     ) -> None:
         super().__init__()
-        for name, value in (("clearance", clearance), ("horizon", horizon), ("step", step), ("speed", speed)):
+        for name, value in (("horizon", horizon), ("step", step), ("speed", speed)):
             check(name, value, POSITIVE)
-        for name, value in (("margin", margin), ("lag", lag), ("brake", brake), ("headway", headway)):
+        for name, value in (
+            ("buffer", buffer),
+            ("margin", margin),
+            ("lag", lag),
+            ("brake", brake),
+            ("headway", headway),
+        ):
             check(name, value, NON_NEGATIVE)
         check("position_range", position_range, POSITIVE)
         check("velocity_range", velocity_range, POSITIVE)
-        self.clearance, self.margin, self.speed, self.lag = float(clearance), float(margin), float(speed), float(lag)
+        self.buffer, self.margin, self.speed, self.lag = float(buffer), float(margin), float(speed), float(lag)
         self.brake, self.headway = float(brake), float(headway)
         scale = (1.0, position_range, position_range, velocity_range, velocity_range, 1.0, 1.0)
         self.register_buffer("scale", torch.tensor(scale), persistent=False)
-        self.register_buffer("route", route(destination), persistent=False)
+        points = route(destination)
+        tangents = torch.nn.functional.normalize(
+            torch.cat([points[1:] - points[:-1], points[-1:] - points[-2:-1]]), dim=-1
+        )
+        self.register_buffer("route", points, persistent=False)
+        self.register_buffer("tangents", tangents, persistent=False)
         self.register_buffer("times", torch.arange(0.0, horizon + step / 2, step), persistent=False)
         self.spacing = float((self.route[1] - self.route[0]).norm())
         self.crossing = int(ACCESS / self.spacing)  # the route index where the approach ends
@@ -134,9 +153,9 @@ class GapRule(nn.Module):
         """Flat observations ``[N, 7 V]`` -> vehicle rows ``[N, V, 7]`` in metres and m/s."""
         return observation.unflatten(-1, (-1, len(FEATURES))) * self.scale.to(observation.device)
 
-    def ego_path(self, ego: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The ego's route index ``[N]``, and its positions going ``[N, T, 3, 2]`` at each checked time, ``margin``
-        before it and ``margin`` after it."""
+    def ego_path(self, ego: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The ego's route index ``[N]``, and its positions and headings going ``[N, T, 3, 2]`` at each checked time,
+        ``margin`` before it and ``margin`` after it."""
         index = (self.route[None] - ego[:, None, 1:3]).norm(dim=-1).argmin(dim=-1)
         now = ego[:, 3:5].norm(dim=-1).clamp(max=self.speed)[:, None, None]
         shifts = torch.tensor([-self.margin, 0.0, self.margin], device=ego.device)
@@ -144,7 +163,7 @@ class GapRule(nn.Module):
         lag = max(self.lag, 1e-6)
         driven = self.speed * t - (self.speed - now) * lag * (1.0 - torch.exp(-t / lag))
         ahead = (index[:, None, None] + torch.round(driven / self.spacing).long()).clamp(max=len(self.route) - 1)
-        return index, self.route[ahead]
+        return index, self.route[ahead], self.tangents[ahead]
 
     def follows(self, ego: torch.Tensor, others: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``[N, V-1]`` each: whether each other vehicle is in the ego's lane, heading its way, behind it or ahead."""
@@ -156,22 +175,36 @@ class GapRule(nn.Module):
         same_lane = aligned & (across < LANE_WIDTH / 2) & (others[..., 0] > 0.5)
         return same_lane & (along < 0), same_lane & (along > 0)
 
+    def overlaps(self, path: torch.Tensor, heading: torch.Tensor, others: torch.Tensor) -> torch.Tensor:
+        """``[N, T, 3, V-1]`` whether the ego's body at each route position ``path`` ``[N, T, 3, 2]`` (headings
+        ``heading``) overlaps each other vehicle's, grown by ``buffer``, moved on at its velocity to that time: on the
+        other vehicle's axes, the ego's extent there (its rotated half-sizes) plus the other's half-sizes."""
+        moved = others[:, None, :, 1:3] + self.times[None, :, None, None] * others[:, None, :, 3:5]  # [N, T, V-1, 2]
+        axis = others[:, None, None, :, 5:7]  # [N, 1, 1, V-1, 2]: the other's heading
+        offset = path[:, :, :, None] - moved[:, :, None]  # [N, T, 3, V-1, 2]
+        along = (offset * axis).sum(-1)
+        across = offset[..., 0] * axis[..., 1] - offset[..., 1] * axis[..., 0]
+        cos = (heading[:, :, :, None] * axis).sum(-1).abs()
+        sin = (heading[:, :, :, None, 0] * axis[..., 1] - heading[:, :, :, None, 1] * axis[..., 0]).abs()
+        long_reach = (VEHICLE_LENGTH * (1 + cos) + VEHICLE_WIDTH * sin) / 2 + self.buffer
+        side_reach = (VEHICLE_WIDTH * (1 + cos) + VEHICLE_LENGTH * sin) / 2 + self.buffer
+        return (along.abs() < long_reach) & (across.abs() < side_reach)
+
     def assess(self, observation: torch.Tensor) -> dict[str, torch.Tensor]:
         """``[N]`` flags per flat observation ``[N, 7 V]``: ``conflict`` (going brings another vehicle too near),
         ``committed`` (too near the crossing to stop short of it), ``close`` (a vehicle ahead within the headway)
         and ``action`` (the rule's)."""
         vehicles = self.vehicles(observation)
         ego, others = vehicles[:, 0], vehicles[:, 1:]
-        index, path = self.ego_path(ego)
-        moved = others[:, None, :, 1:3] + self.times[None, :, None, None] * others[:, None, :, 3:5]  # [N, T, V-1, 2]
-        gaps = (path[:, :, :, None] - moved[:, :, None]).norm(dim=-1).amin(dim=(1, 2))  # [N, V-1]
+        index, path, heading = self.ego_path(ego)
         behind, ahead = self.follows(ego, others)
-        near = (gaps < self.clearance) & (others[..., 0] > 0.5) & ~behind & ~ahead
+        near = self.overlaps(path, heading, others).any(dim=(1, 2)) & (others[..., 0] > 0.5) & ~behind & ~ahead
         speed = ego[:, 3:5].norm(dim=-1)
         committed = index * self.spacing + self.brake * speed >= self.crossing * self.spacing
         conflict = near.any(dim=-1)
-        distance = (others[..., 1:3] - ego[:, None, 1:3]).norm(dim=-1)
-        close = (ahead & (distance < self.headway * speed[:, None] + VEHICLE_LENGTH + 2.0)).any(dim=-1)
+        gap = (others[..., 1:3] - ego[:, None, 1:3]).norm(dim=-1) - VEHICLE_LENGTH
+        closing = ((ego[:, None, 3:5] - others[..., 3:5]) * ego[:, None, 5:7]).sum(-1).clamp_min(0.0)
+        close = (ahead & (gap < 2.0 + self.headway * closing)).any(dim=-1)
         wait = (conflict & ~committed) | close
         action = torch.where(wait, SLOWER, FASTER)
         return {"conflict": conflict, "committed": committed, "close": close, "action": action}
