@@ -36,7 +36,7 @@ from safedrive.analysis import plots
 from safedrive.analysis.behaviour import behaviour
 from safedrive.analysis.learning import has_curves, learning_section, read_references
 from safedrive.analysis.runs import Run, load_runs
-from safedrive.analysis.shared import shared_section
+from safedrive.analysis.shared import paired_section, shared_section
 from safedrive.analysis.stats import holm, mean_ci, welch_p
 from safedrive.common.errors import ConfigError, OneLineParser
 from safedrive.common.metric_names import ROAD_METRICS
@@ -192,10 +192,15 @@ def unlogged_lines(groups: Mapping[str, list[Run]]) -> list[str]:
     ]
 
 
+def default_baseline(groups: Mapping[str, Any]) -> str | None:
+    """The first config whose variant is the baseline."""
+    return next((name for name in groups if name.split()[0] == "baseline"), None)
+
+
 def test_lines(
     groups: Mapping[str, list[Run]], eval_file: str, baseline: str | None, columns: Mapping[str, str] = COLUMNS
 ) -> list[str]:
-    baseline = baseline or next((name for name in groups if name.split()[0] == "baseline"), None)
+    baseline = baseline or default_baseline(groups)
     if baseline is None or len(groups) < 2:
         return []
     if baseline not in groups:
@@ -239,6 +244,7 @@ def build(
         "",
         *unlogged_lines(groups),
         *test_lines(groups, eval_file, baseline, columns),
+        *paired_section(groups, eval_file, baseline or default_baseline(groups)),
         "Crash attribution (from each crash's last observation) and action shares:",
         "",
         *behaviour(groups, eval_file),

@@ -153,3 +153,24 @@ def test_a_policy_without_training_logs_is_drawn_and_tabled_but_not_curved(tmp_p
     assert (tmp_path / "out" / "learning.png").is_file() and (tmp_path / "out" / "frontier.png").is_file()
     with pytest.raises(ConfigError, match="has no CSV logs"):
         load_runs(tmp_path / "copied", [])
+
+
+def test_the_paired_crash_test_by_hand():
+    """Two seeds of 4 episodes: the baseline crashes in episodes 0 and 1 of both; ``safe`` only in episode 1 of seed 1
+    (3 crashes in the baseline's alone, none of its own: McNemar p = 2 * 0.5**3 = 0.25); ``same`` copies the
+    baseline (no discordant pair: p 1). Holm over the two: 0.5 and 1."""
+    from types import SimpleNamespace
+
+    from safedrive.analysis.shared import paired_section
+
+    def run(seed: int, collisions: list[int]):
+        evaluation = {"eval_seed": 7, "episodes": 4, "backend": "gym", "num_envs": 1, "train_seed": seed}
+        return SimpleNamespace(evaluations={"e.json": evaluation | {"per_episode": {"collisions": collisions}}})
+
+    base = [run(2, [1, 1, 0, 0]), run(1, [1, 1, 0, 0])]
+    groups = {"baseline": base, "safe": [run(1, [0, 1, 0, 0]), run(2, [0, 0, 0, 0])], "same": base}
+    lines = paired_section(groups, "e.json", "baseline")
+    assert "| safe | 8 | 1 | 4 | 0 | 3 | 0.25 | 0.5 |" in lines and "| same | 8 | 4 | 4 | 0 | 0 | 1 | 1 |" in lines
+    stripped = {**groups, "safe": [run(1, [0, 1, 0, 0])]}
+    del stripped["safe"][0].evaluations["e.json"]["per_episode"]
+    assert paired_section(stripped, "e.json", "baseline") == []  # a file without its episodes: no section

@@ -178,3 +178,82 @@ def test_stopping_at_the_intersection_is_safe_and_earns_nothing(tmp_path):
     metrics = {name: value["mean"] for name, value in result["metrics"].items()}
     assert result["crashes"] == 0 and metrics["arrival_rate"] == 0.0 and metrics["env_return"] == pytest.approx(0.0)
     assert result["action_shares"] == {"SLOWER": 1.0, "IDLE": 0.0, "FASTER": 0.0}
+
+
+SIGNAL_ROADS = ["highway", *sorted(ROADS)]
+
+
+def road_env(group: str):
+    """The gym backend's training env of a road, and its highway-env env (to place vehicles by hand)."""
+    env = env_of(compose_cfg(*GYM, f"env={group}"), seed=3)
+    return env, env.base_env._env.unwrapped
+
+
+@pytest.mark.parametrize("group", SIGNAL_ROADS)
+def test_a_hand_made_crash_is_a_collision_on_every_road(group):
+    """A parked vehicle placed on the ego: the step reads ``collision``, the same step without it does not."""
+    from highway_env.vehicle.kinematics import Vehicle
+
+    env, road_env_ = road_env(group)
+    try:
+        idle = action_names(dict(compose_cfg(*GYM, f"env={group}").env.config.get("action", {}))).index("IDLE")
+        action = TensorDict({"action": torch.tensor(idle)}, [])
+        clean = env.step(env.reset().update(action))
+        assert not clean["next", "collision"].item()
+        ego = road_env_.vehicle
+        parked = Vehicle(road_env_.road, ego.position.copy(), heading=ego.heading, speed=0.0)
+        parked.route = []  # intersection-v0 clears vehicles without a route
+        road_env_.road.vehicles.append(parked)
+        assert env.step(clean["next"].exclude("collision").update(action))["next", "collision"].item()
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("group", SIGNAL_ROADS)
+def test_a_hand_made_off_road_state_is_a_deviation_on_every_road(group):
+    """The ego moved 60 m to the left of its lane, where no road of these maps runs: ``deviation`` is set."""
+    import numpy as np
+
+    env, road_env_ = road_env(group)
+    try:
+        idle = action_names(dict(compose_cfg(*GYM, f"env={group}").env.config.get("action", {}))).index("IDLE")
+        action = TensorDict({"action": torch.tensor(idle)}, [])
+        clean = env.step(env.reset().update(action))
+        assert not clean["next", "deviation"].item()
+        ego = road_env_.vehicle
+        ego.position = ego.position + 60.0 * np.array([np.sin(ego.heading), -np.cos(ego.heading)])
+        assert env.step(clean["next"].update(action))["next", "deviation"].item()
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "group, variant", [("merge", "soft"), ("roundabout", "hard"), ("highway_fast", "lagrangian"), ("merge", "baseline")]
+)
+def test_each_road_trains_one_short_batch(tmp_path, group, variant):
+    """One 32-frame batch of each road on the gym backend, each constraint on some road: the checkpoint holds the
+    frames, and the CSV log one env return, at step 32."""
+    tiny = ["ppo.total_frames=32", "ppo.frames_per_batch=32", "ppo.minibatch_size=16", "ppo.num_epochs=1"]
+    safedrive.training.trainer.train(
+        compose_cfg(*GYM, f"env={group}", f"variant={variant}", *tiny, "logger=csv"), tmp_path
+    )
+    assert load_checkpoint(tmp_path / "checkpoint.pt")["frames"] == 32
+    rows = (tmp_path / "csv" / "scalars" / "train" / "env_return.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 and rows[0].startswith("32,")
+
+
+def test_the_road_benchmark_times_the_batches_after_the_first(tmp_path):
+    """``benchmarks/road_fps.py`` reads the cumulative ``perf/fps`` log: 1024 frames at 100/s end at 10.24 s and 3072
+    at 150/s at 20.48 s, so the 2048 frames between took 10.24 s: 200 frames/s."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "benchmarks" / "road_fps.py"
+    spec = importlib.util.spec_from_file_location("road_fps", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    perf = tmp_path / "csv" / "scalars" / "perf"
+    perf.mkdir(parents=True)
+    (perf / "fps.csv").write_text("1024,100.0\n2048,120.0\n3072,150.0\n")
+    assert module.steady_rate(tmp_path) == pytest.approx(200.0)

@@ -154,3 +154,35 @@ def test_a_cancelled_sweep_leaves_each_jobs_last_checkpoint_loadable(tmp_path):
         state = load_checkpoint(run / "checkpoint.pt")
         assert state["complete"] and state["frames"] == frames
         assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))
+
+
+def test_a_job_past_its_time_limit_is_requeued_and_finishes_from_its_checkpoint(tmp_path):
+    """``hydra.launcher.timeout_min=2`` with submitit's ``signal_delay_s=60``: Slurm sends USR2 about 60 s into the
+    job, submitit's handler calls the launcher's checkpoint and requeues the job (``max_num_timeout`` allows 3), and
+    the requeued job resumes from the last checkpoint: the full frames, each CSV step once."""
+    sweep, frames = tmp_path / "sweep", 131072
+    limits = ["hydra.launcher.timeout_min=2", "hydra.launcher.signal_delay_s=60", "hydra.launcher.max_num_timeout=3"]
+    command = sweep_command(sweep, "seed=1", f"ppo.total_frames={frames}", "progress=false", *limits)
+    sweep_process = subprocess.Popen(
+        command, env={**os.environ, "WANDB_SILENT": "true"}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    run, job_id = sweep / "0_baseline_seed1", None
+    try:
+        deadline = time.monotonic() + 540
+        while sweep_process.poll() is None and time.monotonic() < deadline:
+            jobs = [path.name for path in (sweep / ".submitit").glob("[0-9]*") if path.is_dir()]
+            job_id = jobs[0] if jobs else None
+            if job_id and job_field(job_id, "JobState") == "PENDING" and job_field(job_id, "Restarts") not in ("", "0"):
+                subprocess.run(["scontrol", "update", f"jobid={job_id}", "StartTime=now"], timeout=30)  # no delay
+            time.sleep(2)
+        assert sweep_process.wait(timeout=60) == 0
+    finally:
+        sweep_process.kill()
+        if job_id:
+            subprocess.run(["scancel", job_id], timeout=30)
+    state = load_checkpoint(run / "checkpoint.pt")
+    assert state["complete"] and state["frames"] == frames
+    assert int(job_field(job_id, "Restarts")) >= 1
+    logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.*"))
+    assert "this job is timed-out" in logs and "Requeued job" in logs, logs[-2000:]
+    assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
