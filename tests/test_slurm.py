@@ -186,3 +186,18 @@ def test_a_job_past_its_time_limit_is_requeued_and_finishes_from_its_checkpoint(
     logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.*"))
     assert "this job is timed-out" in logs and "Requeued job" in logs, logs[-2000:]
     assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
+
+
+def test_a_job_out_of_timeouts_ends_with_its_checkpoint_kept(tmp_path):
+    """``max_num_timeout=0``: at the first USR2 submitit does not requeue the job ("timed-out too many times"), the
+    sweep fails, and the job's last checkpoint loads, incomplete, for a later relaunch to resume."""
+    sweep, frames = tmp_path / "sweep", 262144
+    limits = ["hydra.launcher.timeout_min=2", "hydra.launcher.signal_delay_s=60", "hydra.launcher.max_num_timeout=0"]
+    command = sweep_command(sweep, "seed=1", f"ppo.total_frames={frames}", "progress=false", *limits)
+    done = subprocess.run(command, env={**os.environ, "WANDB_SILENT": "true"}, capture_output=True, timeout=400)
+    assert done.returncode != 0
+    (job,) = [path for path in (sweep / ".submitit").glob("[0-9]*") if path.is_dir()]
+    logs = "".join(path.read_text() for path in job.glob("*_log.*"))
+    assert "timed-out too many times" in logs and "Requeued job" not in logs, logs[-2000:]
+    state = load_checkpoint(sweep / "0_baseline_seed1" / "checkpoint.pt")
+    assert not state["complete"] and 0 < state["frames"] < frames
