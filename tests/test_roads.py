@@ -183,48 +183,43 @@ def test_stopping_at_the_intersection_is_safe_and_earns_nothing(tmp_path):
 SIGNAL_ROADS = ["highway", *sorted(ROADS)]
 
 
-def road_env(group: str):
-    """The gym backend's training env of a road, and its highway-env env (to place vehicles by hand)."""
-    env = env_of(compose_cfg(*GYM, f"env={group}"), seed=3)
-    return env, env.base_env._env.unwrapped
-
-
-@pytest.mark.parametrize("group", SIGNAL_ROADS)
-def test_a_hand_made_crash_is_a_collision_on_every_road(group):
-    """A parked vehicle placed on the ego: the step reads ``collision``, the same step without it does not."""
-    from highway_env.vehicle.kinematics import Vehicle
-
-    env, road_env_ = road_env(group)
+@pytest.fixture(params=SIGNAL_ROADS)
+def idled(request):
+    """A road's gym-backend training env after one IDLE step, with its highway-env env (to place vehicles by hand),
+    the IDLE action and that step."""
+    group = request.param
+    cfg = compose_cfg(*GYM, f"env={group}")
+    env = env_of(cfg, seed=3)
+    action = TensorDict(
+        {"action": torch.tensor(action_names(dict(cfg.env.config.get("action", {}))).index("IDLE"))}, []
+    )
     try:
-        idle = action_names(dict(compose_cfg(*GYM, f"env={group}").env.config.get("action", {}))).index("IDLE")
-        action = TensorDict({"action": torch.tensor(idle)}, [])
-        clean = env.step(env.reset().update(action))
-        assert not clean["next", "collision"].item()
-        ego = road_env_.vehicle
-        parked = Vehicle(road_env_.road, ego.position.copy(), heading=ego.heading, speed=0.0)
-        parked.route = []  # intersection-v0 clears vehicles without a route
-        road_env_.road.vehicles.append(parked)
-        assert env.step(clean["next"].exclude("collision").update(action))["next", "collision"].item()
+        yield env, env.base_env._env.unwrapped, action, env.step(env.reset().update(action))
     finally:
         env.close()
 
 
-@pytest.mark.parametrize("group", SIGNAL_ROADS)
-def test_a_hand_made_off_road_state_is_a_deviation_on_every_road(group):
+def test_a_hand_made_crash_is_a_collision_on_every_road(idled):
+    """A parked vehicle placed on the ego: the step reads ``collision``, the step before without it did not."""
+    from highway_env.vehicle.kinematics import Vehicle
+
+    env, highway, action, clean = idled
+    assert not clean["next", "collision"].item()
+    parked = Vehicle(highway.road, highway.vehicle.position.copy(), heading=highway.vehicle.heading, speed=0.0)
+    parked.route = []  # intersection-v0 clears vehicles without a route
+    highway.road.vehicles.append(parked)
+    assert env.step(clean["next"].update(action))["next", "collision"].item()
+
+
+def test_a_hand_made_off_road_state_is_a_deviation_on_every_road(idled):
     """The ego moved 60 m to the left of its lane, where no road of these maps runs: ``deviation`` is set."""
     import numpy as np
 
-    env, road_env_ = road_env(group)
-    try:
-        idle = action_names(dict(compose_cfg(*GYM, f"env={group}").env.config.get("action", {}))).index("IDLE")
-        action = TensorDict({"action": torch.tensor(idle)}, [])
-        clean = env.step(env.reset().update(action))
-        assert not clean["next", "deviation"].item()
-        ego = road_env_.vehicle
-        ego.position = ego.position + 60.0 * np.array([np.sin(ego.heading), -np.cos(ego.heading)])
-        assert env.step(clean["next"].update(action))["next", "deviation"].item()
-    finally:
-        env.close()
+    env, highway, action, clean = idled
+    assert not clean["next", "deviation"].item()
+    ego = highway.vehicle
+    ego.position = ego.position + 60.0 * np.array([np.sin(ego.heading), -np.cos(ego.heading)])
+    assert env.step(clean["next"].update(action))["next", "deviation"].item()
 
 
 @pytest.mark.slow
