@@ -71,7 +71,7 @@ def env_of(cfg: DictConfig, **kwargs):
 
 
 # The variants whose policy holds on one road only: its env group, and the backends that have that road.
-VARIANT_ROADS = {"gap_shield": ("env=intersection", ("gym",))}
+VARIANT_ROADS = {name: ("env=intersection", ("gym",)) for name in ("gap_shield", "kickstart_gap")}
 
 
 def variant_road(variant: str, backend: str) -> list[str] | None:

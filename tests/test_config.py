@@ -104,8 +104,9 @@ def test_train_rejects_before_building_any_env(monkeypatch, tmp_path):
     [
         (
             ["variant=sfot"],
-            "error: variant='sfot' is not a known variant; allowed: baseline, gap_shield, hard, kickstart, kickstart_hard, "
-            "kickstart_lagrangian, kickstart_soft, lagrangian, lagrangian_shield, shield, shield_distill, soft",
+            "error: variant='sfot' is not a known variant; allowed: baseline, gap_shield, hard, kickstart, "
+            "kickstart_gap, kickstart_hard, kickstart_lagrangian, kickstart_soft, lagrangian, lagrangian_shield, "
+            "shield, shield_distill, soft",
         ),
         (["variant=hard", f"{ST}.collision_penalty=-1"], f"error: {ST}.collision_penalty=-1"),
     ],

@@ -14,15 +14,16 @@ from safedrive.envs.highway import CROSSING_EXITS, STRAIGHT_ROADS
 
 # The roads each reference policy's geometry holds on: the gap rule is the crossing's; every other policy in
 # safedrive.policies (the rule, the TTC shield, the teacher) is a straight road's of parallel lanes.
-POLICY_ROADS = {"safedrive.policies.gap.GapShield": ("intersection-v0",)}
+GAP_POLICIES = ("safedrive.policies.gap.GapRule", "safedrive.policies.gap.GapShield")
+POLICY_ROADS = {target: ("intersection-v0",) for target in GAP_POLICIES}
 STRAIGHT = "a straight road of parallel lanes"
-GEOMETRY = {"safedrive.policies.gap.GapShield": "the crossing of intersection-v0"}
+GEOMETRY = {target: "the crossing of intersection-v0" for target in GAP_POLICIES}
 
 
 def check_road(env_id: str, variant: dict[str, Any], env_config: dict[str, Any] | None = None) -> None:
     """A variant (its node unresolved: a reference policy's keys name the road's) whose transforms or agent use a
     reference policy needs a road that the policy's geometry holds on (:data:`POLICY_ROADS`; the others need one of
-    :data:`~safedrive.envs.highway.STRAIGHT_ROADS`). The gap shield drives a fixed route: ``env.config.destination``
+    :data:`~safedrive.envs.highway.STRAIGHT_ROADS`). The gap rule drives a fixed route: ``env.config.destination``
     must name an exit."""
     targets = sorted({target for target in _targets(variant) if target.startswith("safedrive.policies.")})
     for target in targets:
@@ -34,13 +35,13 @@ def check_road(env_id: str, variant: dict[str, Any], env_config: dict[str, Any] 
             f"one of {', '.join(roads)} for variant={variant.get('name')}: its {target} assumes "
             f"{GEOMETRY.get(target, STRAIGHT)}",
         )
-    if "safedrive.policies.gap.GapShield" in targets:
+    if set(GAP_POLICIES) & set(targets):
         destination = (env_config or {}).get("destination")
         require(
             destination in CROSSING_EXITS,
             "env.config.destination",
             destination,
-            f"one of {', '.join(CROSSING_EXITS)} for variant={variant.get('name')}: its gap shield follows the ego's "
+            f"one of {', '.join(CROSSING_EXITS)} for variant={variant.get('name')}: its gap rule follows the ego's "
             "route to a known exit",
         )
 
