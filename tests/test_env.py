@@ -7,7 +7,7 @@ from functools import partial
 import numpy as np
 import pytest
 import torch
-from conftest import FAST, compose_cfg, env_of
+from conftest import FAST, compose_cfg, env_of, variant_road
 from tensordict import TensorDict
 from torchrl.collectors import Collector
 from torchrl.envs import ParallelEnv, SerialEnv
@@ -26,7 +26,9 @@ def env_fn(*overrides: str):
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_single_env_passes_check_env_specs(variant):
-    env = env_fn(f"variant={variant}")()
+    road = variant_road(variant, "gym")  # a variant of one road only: on that road
+    env = env_of(compose_cfg("backend=gym", "backend.num_workers=1", *road, f"variant={variant}")) if road else None
+    env = env or env_fn(f"variant={variant}")()
     check_env_specs(env, seed=0)
     env.close()
 

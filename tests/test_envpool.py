@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 import torch
-from conftest import FAST, TINY_PPO, compose_cfg, env_of, plain
+from conftest import FAST, TINY_PPO, compose_cfg, env_of, plain, variant_road
 from tensordict import TensorDict
 from torchrl.envs.utils import check_env_specs
 
@@ -22,6 +22,8 @@ def envpool_env(*overrides: str):
 
 @pytest.mark.parametrize("variant", list(registry()))
 def test_envpool_env_passes_check_env_specs(variant):
+    if variant_road(variant, "envpool") is None:
+        pytest.skip(f"variant={variant} drives a road that EnvPool lacks (tests/test_config.py refuses it)")
     env = envpool_env(f"variant={variant}")
     assert env.batch_size == (4,)
     check_env_specs(env, seed=0)

@@ -181,6 +181,9 @@ def test_stopping_at_the_intersection_is_safe_and_earns_nothing(tmp_path):
 
 
 SIGNAL_ROADS = ["highway", *sorted(ROADS)]
+ACTIONS = {
+    group: ("LANE_LEFT", "IDLE", "LANE_RIGHT", "FASTER", "SLOWER") for group in ("merge", "roundabout", "highway_fast")
+}
 
 
 @pytest.fixture(params=SIGNAL_ROADS)
@@ -228,7 +231,7 @@ def test_a_hand_made_off_road_state_is_a_deviation_on_every_road(idled):
 )
 def test_each_road_trains_one_short_batch(tmp_path, group, variant):
     """One 32-frame batch of each road on the gym backend, each constraint on some road: the checkpoint holds the
-    frames, and the CSV log one env return, at step 32."""
+    frames, the CSV log one env return at step 32; the run evaluates on 2 stock episodes and the frontier tables it."""
     tiny = ["ppo.total_frames=32", "ppo.frames_per_batch=32", "ppo.minibatch_size=16", "ppo.num_epochs=1"]
     safedrive.training.trainer.train(
         compose_cfg(*GYM, f"env={group}", f"variant={variant}", *tiny, "logger=csv"), tmp_path
@@ -236,6 +239,10 @@ def test_each_road_trains_one_short_batch(tmp_path, group, variant):
     assert load_checkpoint(tmp_path / "checkpoint.pt")["frames"] == 32
     rows = (tmp_path / "csv" / "scalars" / "train" / "env_return.csv").read_text().strip().splitlines()
     assert len(rows) == 1 and rows[0].startswith("32,")
+    (result,) = evaluate.main([str(tmp_path), "--backend", "gym", "--episodes", "2", "--num-envs", "1"])
+    assert result["episodes"] == 2 and list(result["action_shares"]) == list(ACTIONS[group])
+    text = frontier.build([tmp_path], tmp_path / "frontier", "eval_gym.json")
+    assert f"| {variant} | 1 |" in text
 
 
 def test_the_road_benchmark_times_the_batches_after_the_first(tmp_path):
