@@ -259,3 +259,20 @@ def test_the_road_benchmark_times_the_batches_after_the_first(tmp_path):
     perf.mkdir(parents=True)
     (perf / "fps.csv").write_text("1024,100.0\n2048,120.0\n3072,150.0\n")
     assert module.steady_rate(tmp_path) == pytest.approx(200.0)
+
+
+@pytest.mark.parametrize(
+    "group, override, message",
+    [
+        ("merge", "env.config.merging_speed_reward=abc", "env.config.merging_speed_reward='abc' is not allowed; "),
+        (
+            "roundabout",
+            "+env.config.incoming_vehicle_destination=7",
+            "env.config.incoming_vehicle_destination=7 is not",
+        ),
+        ("highway_fast", "env.config.lanes_count=0", "env.config.lanes_count=0 is not allowed; env.config.lanes_count"),
+        ("intersection", "env.config.initial_vehicle_count=-1", "env.config.initial_vehicle_count=-1 is not allowed"),
+    ],
+)
+def test_each_roads_group_refuses_a_bad_value_in_one_line(group, override, message):
+    assert_one_line_error([*GYM, f"env={group}", override], message)
