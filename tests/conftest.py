@@ -70,6 +70,19 @@ def env_of(cfg: DictConfig, **kwargs):
     return make_env(plain(cfg.env), check_config(cfg).backend, build_transforms(plain(cfg.variant)), **kwargs)
 
 
+@pytest.fixture(autouse=True)
+def stock_traffic_after_each_test():
+    """intersection-v0 changes highway-env's traffic class for the whole process (safedrive.envs.backends.gym); each
+    test leaves it as it found it, so that a stock twin built later in the same worker drives as highway-env does."""
+    from safedrive.envs.backends.gym import stock_traffic
+
+    stock_traffic()
+    yield
+    from safedrive.envs.backends.gym import restore_stock_traffic
+
+    restore_stock_traffic()
+
+
 # The variants whose policy holds on one road only: its env group, and the backends that have that road.
 VARIANT_ROADS = {name: ("env=intersection", ("gym",)) for name in ("gap_shield", "kickstart_gap")}
 

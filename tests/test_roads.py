@@ -276,3 +276,19 @@ def test_the_road_benchmark_times_the_batches_after_the_first(tmp_path):
 )
 def test_each_roads_group_refuses_a_bad_value_in_one_line(group, override, message):
     assert_one_line_error([*GYM, f"env={group}", override], message)
+
+
+def test_a_road_built_after_the_intersection_has_stock_traffic():
+    """intersection-v0's reset sets IDMVehicle.DISTANCE_WANTED to 7 m for the whole process; a gym env of another
+    road built afterwards has highway-env's own value back."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from safedrive.envs.backends.gym import stock_traffic
+
+    stock = stock_traffic()["DISTANCE_WANTED"]
+    env = env_of(compose_cfg(*GYM, "env=intersection"), seed=3)
+    env.reset()
+    assert IDMVehicle.DISTANCE_WANTED == 7 != stock
+    env.close()
+    env_of(compose_cfg(*GYM, "env=merge"), seed=3).close()
+    assert stock == IDMVehicle.DISTANCE_WANTED

@@ -189,6 +189,9 @@ def stock_twin(config: Mapping[str, Any], state: Any, seed: int) -> Any:
     import gymnasium
     import highway_env  # noqa: F401  (registers highway-v0)
 
+    from safedrive.envs.backends.gym import restore_stock_traffic
+
+    restore_stock_traffic()  # as no intersection-v0 left it
     env = gymnasium.make("highway-v0", config=dict(config))
     env.reset(seed=seed)
     world = env.unwrapped

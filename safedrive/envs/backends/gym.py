@@ -16,6 +16,27 @@ from omegaconf import MISSING
 from safedrive.common.rules import check_table, require
 from transforms.args import AT_LEAST_ONE
 
+# highway-env's IntersectionEnv sets these class attributes of its traffic cars' class (IDMVehicle) at every reset, so
+# in one process they then hold for every road's traffic. Each gym env is built with the values they had before any
+# intersection-v0 env (those the first build here saw), and intersection-v0 sets its own again at its reset.
+IDM_KEYS = ("DISTANCE_WANTED", "COMFORT_ACC_MAX", "COMFORT_ACC_MIN")
+
+
+@cache
+def stock_traffic() -> dict[str, float]:
+    """IDMVehicle's :data:`IDM_KEYS` as this process first saw them."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    return {key: getattr(IDMVehicle, key) for key in IDM_KEYS}
+
+
+def restore_stock_traffic() -> None:
+    """Puts IDMVehicle's :data:`IDM_KEYS` back to :func:`stock_traffic`'s values."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    for key, value in stock_traffic().items():
+        setattr(IDMVehicle, key, value)
+
 
 @dataclass
 class GymBackend:
@@ -64,6 +85,7 @@ class GymBackend:
 
         from safedrive.envs.backends._gym_signals import HighwaySafetyReader
 
+        restore_stock_traffic()
         base = GymEnv(
             env_cfg["id"], config=env_cfg["config"], categorical_action_encoding=True, render_mode=render_mode
         )
