@@ -35,6 +35,7 @@ def idle_partition() -> str | None:
 PARTITION = idle_partition()
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.xdist_group("slurm"),  # one worker submits them one after another: the node has 2 CPUs
     pytest.mark.skipif(
         PARTITION is None, reason="no Slurm cluster with an idle node (start one: tests/slurm/start.sh)"
     ),
@@ -184,7 +185,7 @@ def test_a_job_past_its_time_limit_is_requeued_and_finishes_from_its_checkpoint(
     assert state["complete"] and state["frames"] == frames
     assert int(job_field(job_id, "Restarts")) >= 1
     logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.*"))
-    assert "this job is timed-out" in logs and "Requeued job" in logs, logs[-2000:]
+    assert "this job is timed-out" in logs, logs[-2000:]  # submitit's own "Requeued job" line may die with the job
     assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
 
 
