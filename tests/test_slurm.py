@@ -5,10 +5,12 @@ script that submitit writes (``tests/test_launchers.py``)."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
 import time
+from datetime import datetime
 from pathlib import Path
 
 import pytest
@@ -16,34 +18,41 @@ from conftest import run_scalars
 
 from safedrive.config.checkpoint import load_checkpoint
 
+LIVE = ("idle", "mix", "alloc", "comp")  # sinfo's short states of a node that runs jobs
 
-def idle_partition() -> str | None:
-    """The name of a partition with an idle node, or None where no Slurm controller answers."""
+
+def live_partition() -> str | None:
+    """The name of a partition whose node takes jobs (idle, or busy with another's), the cluster's default first;
+    None where no controller answers or every node is down or drained."""
     if shutil.which("sinfo") is None:
         return None
     try:
         out = subprocess.run(["sinfo", "-h", "-o", "%P %t"], capture_output=True, text=True, timeout=20).stdout
     except (OSError, subprocess.SubprocessError):
         return None
-    for line in out.splitlines():
-        name, state = line.split()
-        if state.startswith("idle"):
-            return name.rstrip("*")
-    return None
+    live = [name for name, state in (line.split() for line in out.splitlines()) if state.rstrip("*~#") in LIVE]
+    return next((name.rstrip("*") for name in sorted(live, key=lambda name: not name.endswith("*"))), None)
 
 
-PARTITION = idle_partition()
+def partitions() -> dict[str, dict[str, str]]:
+    """``scontrol show partition``: each partition's fields, by name."""
+    out = subprocess.run(["scontrol", "show", "partition", "--oneliner"], capture_output=True, text=True).stdout
+    fields = [dict(field.split("=", 1) for field in line.split() if "=" in field) for line in out.splitlines()]
+    return {each["PartitionName"]: each for each in fields if "PartitionName" in each}
+
+
+PARTITION = live_partition()
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.xdist_group("slurm"),  # one worker submits them one after another: the node has 2 CPUs
     pytest.mark.skipif(
-        PARTITION is None, reason="no Slurm cluster with an idle node (start one: tests/slurm/start.sh)"
+        PARTITION is None, reason="no Slurm cluster with a node that takes jobs (start one: tests/slurm/start.sh)"
     ),
 ]
 
 
 def sweep_command(sweep: Path, *overrides: str) -> list[str]:
-    """A Slurm sweep of 1-CPU jobs on the cluster's idle partition, logging to CSV, into ``sweep``."""
+    """A Slurm sweep of 1-CPU jobs on the cluster's default partition, logging to CSV, into ``sweep``."""
     launcher = [f"hydra.launcher.partition={PARTITION}", "hydra.launcher.cpus_per_task=1", "hydra.launcher.mem_gb=2"]
     train = [sys.executable, "-m", "safedrive.train", "-m", "hydra/launcher=slurm", *launcher, "logger=csv"]
     return [*train, *overrides, f"hydra.sweep.dir={sweep}"]
@@ -130,6 +139,63 @@ def test_a_requeued_job_stops_with_one_line_and_resumes_to_every_frame_once(tmp_
     assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
 
 
+def seconds_between(start: str, end: str) -> float:
+    return (datetime.fromisoformat(end) - datetime.fromisoformat(start)).total_seconds()
+
+
+def test_a_preempted_job_requeues_itself_and_resumes_to_every_frame_once(tmp_path):
+    """A job of a higher ``PriorityTier`` partition needs the whole node: Slurm preempts the sweep's job
+    (``PreemptMode=REQUEUE``, a ``GraceTime``) with SIGCONT and SIGTERM. The job stops with its one line and requeues
+    itself (a job that exits in its grace time is otherwise marked FAILED), the preempting job starts well before the
+    grace time is out, and the requeued job resumes from its checkpoint: the full frames, each CSV step once."""
+    ours = partitions()[PARTITION]
+    grace = int(ours.get("GraceTime", "0"))
+    urgent = [
+        name
+        for name, fields in partitions().items()
+        if int(fields.get("PriorityTier", "1")) > int(ours.get("PriorityTier", "1"))
+    ]
+    if ours.get("PreemptMode") != "REQUEUE" or grace == 0 or not urgent:
+        pytest.skip(f"partition {PARTITION} is not preempted by requeue with a grace time (tests/slurm/start.sh's is)")
+    cpus = subprocess.run(["sinfo", "-h", "-N", "-o", "%c", "-p", PARTITION], capture_output=True, text=True)
+    sweep, frames = tmp_path / "sweep", 16384
+    command = sweep_command(sweep, "seed=1", f"ppo.total_frames={frames}", "progress=false")
+    sweep_process = subprocess.Popen(
+        command, env={**os.environ, "WANDB_SILENT": "true"}, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    run, job_id, preempting = sweep / "0_baseline_seed1", None, None
+    try:
+        deadline = time.monotonic() + 300
+        while not (run / "checkpoint.pt").is_file() and time.monotonic() < deadline:
+            time.sleep(0.5)
+        (job_id,) = [path.name for path in (sweep / ".submitit").iterdir() if path.is_dir()]
+        whole_node = ["sbatch", "--parsable", f"--partition={urgent[0]}", f"--cpus-per-task={cpus.stdout.split()[0]}"]
+        preempting = subprocess.run([*whole_node, "--wrap", "sleep 1"], capture_output=True, text=True, check=True)
+        preempting = preempting.stdout.strip().split(";")[0]
+        while job_field(job_id, "JobState") in ("RUNNING", "COMPLETING") and time.monotonic() < deadline:
+            time.sleep(0.5)  # requeued: pending until its BeginTime, about 2 min on; not requeued: FAILED
+        subprocess.run(["scontrol", "update", f"jobid={job_id}", "StartTime=now"], timeout=30)  # no requeue delay
+        assert sweep_process.wait(timeout=600) == 0, f"job {job_id}: {job_field(job_id, 'JobState')}"
+    finally:
+        sweep_process.kill()
+        for job in (job_id, preempting):
+            if job:
+                subprocess.run(["scancel", job], timeout=30)  # a finished job: a no-op
+    state = load_checkpoint(run / "checkpoint.pt")
+    assert state["complete"] and state["frames"] == frames
+    assert job_field(job_id, "Restarts") == "1" and job_field(job_id, "JobState") in ("COMPLETING", "COMPLETED")
+    logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.err"))
+    requeued = re.findall(
+        r"stopped by SIGTERM at (\d+) frames; the checkpoint of (\d+) frames is kept in .*; the Slurm job is requeued",
+        logs,
+    )
+    assert len(requeued) == 1, logs[-2000:]
+    assert requeued[0][0] == requeued[0][1]  # a checkpoint every batch: only the batch in flight is lost
+    waited = seconds_between(job_field(preempting, "SubmitTime"), job_field(preempting, "StartTime"))
+    assert waited < grace, f"the preempting job waited {waited} s: the grace time ran out"
+    assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
+
+
 def test_a_cancelled_sweep_leaves_each_jobs_last_checkpoint_loadable(tmp_path):
     """``scancel`` of every job of a running 2-job sweep, once each has a checkpoint: each job's checkpoint loads, an
     incomplete one, and a relaunch of the same sweep resumes both to their full frames."""
@@ -159,8 +225,9 @@ def test_a_cancelled_sweep_leaves_each_jobs_last_checkpoint_loadable(tmp_path):
 
 def test_a_job_past_its_time_limit_is_requeued_and_finishes_from_its_checkpoint(tmp_path):
     """``hydra.launcher.timeout_min=2`` with submitit's ``signal_delay_s=60``: Slurm sends USR2 about 60 s into the
-    job, submitit's handler calls the launcher's checkpoint and requeues the job (``max_num_timeout`` allows 3), and
-    the requeued job resumes from the last checkpoint: the full frames, each CSV step once."""
+    job, submitit's handler calls the launcher's checkpoint and requeues the job (``max_num_timeout`` allows 3), the job
+    stops with its one line (saying so), and the requeued job resumes from the last checkpoint: the full frames, each
+    CSV step once."""
     sweep, frames = tmp_path / "sweep", 131072
     limits = ["hydra.launcher.timeout_min=2", "hydra.launcher.signal_delay_s=60", "hydra.launcher.max_num_timeout=3"]
     command = sweep_command(sweep, "seed=1", f"ppo.total_frames={frames}", "progress=false", *limits)
@@ -186,6 +253,7 @@ def test_a_job_past_its_time_limit_is_requeued_and_finishes_from_its_checkpoint(
     assert int(job_field(job_id, "Restarts")) >= 1
     logs = "".join(path.read_text() for path in (sweep / ".submitit" / job_id).glob("*_log.*"))
     assert "this job is timed-out" in logs, logs[-2000:]  # submitit's own "Requeued job" line may die with the job
+    assert re.search(r"stopped by SIGUSR2 at \d+ frames; .*; the Slurm job is requeued and resumes from it", logs)
     assert sorted(run_scalars(run, "train/reward")) == list(range(1024, frames + 1, 1024))  # each step once
 
 

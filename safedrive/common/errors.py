@@ -22,16 +22,22 @@ class Stopped(Exception):
         >>> print(stop)  # doctest: +NORMALIZE_WHITESPACE
         stopped by SIGTERM at 3072 frames; the checkpoint of 2048 frames is kept in outputs/runs/a;
         resume: python -m safedrive.train resume=outputs/runs/a
+        >>> print(stop.requeued())  # doctest: +NORMALIZE_WHITESPACE
+        stopped by SIGTERM at 3072 frames; the checkpoint of 2048 frames is kept in outputs/runs/a;
+        the Slurm job is requeued and resumes from it
     """
 
     def __init__(self, signum: int, reached: int, kept: int, run_dir: object) -> None:
         name = signal.Signals(signum).name
         checkpoint = f"the checkpoint of {kept} frames is kept" if kept else "no checkpoint was written yet"
-        super().__init__(
-            f"stopped by {name} at {reached} frames; {checkpoint} in {run_dir}; "
-            f"resume: python -m safedrive.train resume={run_dir}"
-        )
+        self.stop = f"stopped by {name} at {reached} frames; {checkpoint} in {run_dir}"
+        super().__init__(f"{self.stop}; resume: python -m safedrive.train resume={run_dir}")
+        self.signum, self.kept = int(signum), kept
         self.exit_code = 128 + int(signum)  # the shell's convention: 130 for SIGINT, 143 for SIGTERM
+
+    def requeued(self) -> str:
+        """The line for a Slurm job that is requeued (by itself at a preemption, or by submitit): Slurm resumes it."""
+        return f"{self.stop}; the Slurm job is requeued and {'resumes from it' if self.kept else 'starts again'}"
 
 
 class Terminated(BaseException):

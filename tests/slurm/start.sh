@@ -4,7 +4,8 @@
 #   tests/slurm/start.sh          # install what is missing, write the config, start munge and both daemons
 #   tests/slurm/start.sh stop     # stop them again
 # It writes /etc/slurm/slurm.conf for this host (the old one is kept as slurm.conf.before-safedrive), keeps its
-# state and logs in /var/lib/safedrive-slurm, and waits until the node is idle. The partition is named cpu.
+# state and logs in /var/lib/safedrive-slurm, and waits until the node is idle. Jobs go to partition cpu (the
+# default); a job in partition urgent preempts them (PreemptMode=REQUEUE, GraceTime=30).
 set -euo pipefail
 STATE=/var/lib/safedrive-slurm
 CONF=/etc/slurm/slurm.conf
@@ -54,7 +55,10 @@ AccountingStorageType=accounting_storage/none
 JobRequeue=1
 MinJobAge=300
 NodeName=$host CPUs=$cpus RealMemory=$memory State=UNKNOWN
-PartitionName=cpu Nodes=$host Default=YES MaxTime=INFINITE State=UP
+PreemptType=preempt/partition_prio
+PreemptMode=REQUEUE
+PartitionName=cpu Nodes=$host Default=YES MaxTime=INFINITE State=UP PriorityTier=1 PreemptMode=REQUEUE GraceTime=30
+PartitionName=urgent Nodes=$host MaxTime=INFINITE State=UP PriorityTier=2 PreemptMode=OFF
 CONFIG
 
 stop
@@ -68,7 +72,7 @@ slurmd
 
 for _ in $(seq 60); do
     if [ "$(sinfo -h -N -o %T 2>/dev/null | head -1)" = idle ]; then
-        echo "slurm: node $host idle ($cpus CPUs, $memory MB), partition cpu"
+        echo "slurm: node $host idle ($cpus CPUs, $memory MB), partitions cpu (default) and urgent (preempts cpu)"
         exit 0
     fi
     sleep 1
