@@ -81,7 +81,7 @@ def test_the_controller_reports_the_finished_jobs_states():
     from safedrive.training.slurm import ControllerWatcher, accounting_disabled, controller_states
 
     job = subprocess.run(
-        ["sbatch", "--parsable", f"--partition={PARTITION}", "--wrap", "true"],
+        ["sbatch", "--parsable", f"--partition={PARTITION}", "--output=/dev/null", "--wrap", "true"],
         capture_output=True,
         text=True,
         timeout=60,
@@ -170,7 +170,8 @@ def test_a_preempted_job_requeues_itself_and_resumes_to_every_frame_once(tmp_pat
             time.sleep(0.5)
         (job_id,) = [path.name for path in (sweep / ".submitit").iterdir() if path.is_dir()]
         whole_node = ["sbatch", "--parsable", f"--partition={urgent[0]}", f"--cpus-per-task={cpus.stdout.split()[0]}"]
-        preempting = subprocess.run([*whole_node, "--wrap", "sleep 1"], capture_output=True, text=True, check=True)
+        wrap = ["--output=/dev/null", "--wrap", "sleep 1"]
+        preempting = subprocess.run([*whole_node, *wrap], capture_output=True, text=True, check=True)
         preempting = preempting.stdout.strip().split(";")[0]
         while job_field(job_id, "JobState") in ("RUNNING", "COMPLETING") and time.monotonic() < deadline:
             time.sleep(0.5)  # requeued: pending until its BeginTime, about 2 min on; not requeued: FAILED
