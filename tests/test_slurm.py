@@ -173,7 +173,7 @@ def test_a_preempted_job_requeues_itself_and_resumes_to_every_frame_once(tmp_pat
         wrap = ["--output=/dev/null", "--wrap", "sleep 1"]
         preempting = subprocess.run([*whole_node, *wrap], capture_output=True, text=True, check=True)
         preempting = preempting.stdout.strip().split(";")[0]
-        while job_field(job_id, "JobState") in ("RUNNING", "COMPLETING") and time.monotonic() < deadline:
+        while job_field(job_id, "JobState") not in ("PENDING", "FAILED") and time.monotonic() < deadline:
             time.sleep(0.5)  # requeued: pending until its BeginTime, about 2 min on; not requeued: FAILED
         subprocess.run(["scontrol", "update", f"jobid={job_id}", "StartTime=now"], timeout=30)  # no requeue delay
         assert sweep_process.wait(timeout=600) == 0, f"job {job_id}: {job_field(job_id, 'JobState')}"
