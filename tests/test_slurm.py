@@ -17,6 +17,7 @@ import pytest
 from conftest import run_scalars
 
 from safedrive.config.checkpoint import load_checkpoint
+from safedrive.training.preemption import job_fields
 
 LIVE = ("idle", "mix", "alloc", "comp")  # sinfo's short states of a node that runs jobs
 
@@ -37,7 +38,7 @@ def live_partition() -> str | None:
 def partitions() -> dict[str, dict[str, str]]:
     """``scontrol show partition``: each partition's fields, by name."""
     out = subprocess.run(["scontrol", "show", "partition", "--oneliner"], capture_output=True, text=True).stdout
-    fields = [dict(field.split("=", 1) for field in line.split() if "=" in field) for line in out.splitlines()]
+    fields = [job_fields(line) for line in out.splitlines()]
     return {each["PartitionName"]: each for each in fields if "PartitionName" in each}
 
 
@@ -102,7 +103,7 @@ def test_the_controller_reports_the_finished_jobs_states():
 
 def job_field(job_id: str, name: str) -> str:
     text = subprocess.run(["scontrol", "show", "job", "--oneliner", job_id], capture_output=True, text=True).stdout
-    return dict(field.split("=", 1) for field in text.split() if "=" in field).get(name, "")
+    return job_fields(text).get(name, "")
 
 
 def test_a_requeued_job_stops_with_one_line_and_resumes_to_every_frame_once(tmp_path):

@@ -123,18 +123,11 @@ class GapRule(nn.Module):
         velocity_range: float = 20.0,
     ) -> None:
         super().__init__()
-        for name, value in (("horizon", horizon), ("step", step), ("speed", speed)):
+        ranges = {"position_range": position_range, "velocity_range": velocity_range}
+        for name, value in ({"horizon": horizon, "step": step, "speed": speed} | ranges).items():
             check(name, value, POSITIVE)
-        for name, value in (
-            ("buffer", buffer),
-            ("margin", margin),
-            ("lag", lag),
-            ("brake", brake),
-            ("headway", headway),
-        ):
+        for name, value in {"buffer": buffer, "margin": margin, "lag": lag, "brake": brake, "headway": headway}.items():
             check(name, value, NON_NEGATIVE)
-        check("position_range", position_range, POSITIVE)
-        check("velocity_range", velocity_range, POSITIVE)
         self.buffer, self.margin, self.speed, self.lag = float(buffer), float(margin), float(speed), float(lag)
         self.brake, self.headway = float(brake), float(headway)
         scale = (1.0, position_range, position_range, velocity_range, velocity_range, 1.0, 1.0)

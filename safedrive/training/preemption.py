@@ -37,10 +37,15 @@ from safedrive.common.errors import Terminated
 FIELD = re.compile(r"(\w+)=(\S*)")
 
 
+def job_fields(line: str) -> dict[str, str]:
+    """One line of ``scontrol show job --oneliner`` as its ``Key=value`` fields (a value ends at a space)."""
+    return dict(FIELD.findall(line))
+
+
 def preempted(job: str) -> bool:
     """Whether ``scontrol show job --oneliner``'s line for a job says that it runs under a preemption's grace time,
     requeueable."""
-    fields = dict(FIELD.findall(job))
+    fields = job_fields(job)
     return (
         fields.get("JobState") == "RUNNING"
         and fields.get("PreemptTime", "None") not in ("None", "Unknown", "")

@@ -26,7 +26,7 @@ from functools import cache
 
 from submitit.slurm.slurm import SlurmInfoWatcher, SlurmJob
 
-FIELD = re.compile(r"(\w+)=(\S*)")
+from safedrive.training.preemption import job_fields
 
 
 def controller_states(text: str) -> dict[str, dict[str, str]]:
@@ -34,7 +34,7 @@ def controller_states(text: str) -> dict[str, dict[str, str]]:
     array task), each with ``JobID``, ``State`` and ``NodeList``."""
     states = {}
     for line in text.splitlines():
-        fields = dict(FIELD.findall(line))
+        fields = job_fields(line)
         if "JobId" not in fields:
             continue
         task = fields.get("ArrayTaskId")
